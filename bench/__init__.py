@@ -1,0 +1,1 @@
+"""``teleop-bench``: benchmarks and experiment reproductions. Each suite is one module."""
