@@ -1,0 +1,184 @@
+"""The deadline-based periodic loop that runs each daemon's 1 kHz step, and its statistics.
+
+asyncio timers and epoll have millisecond granularity, so an asyncio-only 1 kHz loop jitters by a
+full period (spec 01, "Python realities at 1 kHz"). This loop runs on its own thread against
+absolute deadlines ``start + k·period``: it sleeps (releasing the GIL, so Zenoh's callback thread
+keeps delivering) for most of the wait and finishes with short sleeps, never a spin that holds
+the GIL. The thread's timer slack is lowered to 1 µs where the OS allows it, so a sleep ends
+close to when it was asked to.
+
+Overruns: a step that ends late is followed at once by the next one (catching up), up to
+``max_catchup_periods``; beyond that the schedule is re-anchored at now and the skipped
+deadlines are counted as ``missed``, instead of bursting through them.
+
+:class:`PeriodStats` is pure (periods in, percentiles out) and exported by both daemons.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+_PR_SET_TIMERSLACK = 29
+
+
+def lower_timer_slack(slack_ns: int = 1_000) -> bool:
+    """Ask Linux for a small timer slack on the calling thread. Returns whether it worked."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return int(libc.prctl(_PR_SET_TIMERSLACK, slack_ns, 0, 0, 0)) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+@dataclass(frozen=True, slots=True)
+class PeriodSummary:
+    """Achieved loop timing over the statistics window."""
+
+    steps: int
+    missed: int
+    rate_hz: float
+    period_p50_ms: float
+    period_p99_ms: float
+    period_p999_ms: float
+    period_max_ms: float
+    step_p50_us: float
+    step_p99_us: float
+
+
+class PeriodStats:
+    """Periods between step starts and step durations, over a sliding window."""
+
+    def __init__(self, window: int = 120_000) -> None:
+        self._periods_ns: deque[int] = deque(maxlen=window)
+        self._steps_ns: deque[int] = deque(maxlen=window)
+        self._last_start_ns: int | None = None
+        self.steps = 0
+        self.missed = 0
+
+    def record(self, start_ns: int, end_ns: int) -> None:
+        if self._last_start_ns is not None:
+            self._periods_ns.append(start_ns - self._last_start_ns)
+        self._last_start_ns = start_ns
+        self._steps_ns.append(end_ns - start_ns)
+        self.steps += 1
+
+    def periods_ms(self) -> np.ndarray:
+        return np.asarray(self._periods_ns, dtype=float) / 1e6
+
+    def summary(self) -> PeriodSummary:
+        periods = np.asarray(self._periods_ns, dtype=float)
+        steps = np.asarray(self._steps_ns, dtype=float)
+        if periods.size == 0:
+            nan = float("nan")
+            return PeriodSummary(self.steps, self.missed, nan, nan, nan, nan, nan, nan, nan)
+        p50, p99, p999 = np.percentile(periods, [50, 99, 99.9]) / 1e6
+        s50, s99 = np.percentile(steps, [50, 99]) / 1e3
+        return PeriodSummary(
+            steps=self.steps,
+            missed=self.missed,
+            rate_hz=float(1e9 / periods.mean()),
+            period_p50_ms=float(p50),
+            period_p99_ms=float(p99),
+            period_p999_ms=float(p999),
+            period_max_ms=float(periods.max() / 1e6),
+            step_p50_us=float(s50),
+            step_p99_us=float(s99),
+        )
+
+
+class DeadlineLoop:
+    """Calls ``step(now_ns)`` every ``period_ns`` on absolute deadlines until stopped.
+
+    ``coarse_margin_ns``: the wait is one ``time.sleep`` until this much before the deadline,
+    then short sleeps of ``fine_sleep_s`` (each releases the GIL) until the deadline.
+    """
+
+    def __init__(
+        self,
+        period_ns: int,
+        step: Callable[[int], None],
+        *,
+        clock: Callable[[], int] = time.monotonic_ns,
+        coarse_margin_ns: int = 200_000,
+        fine_sleep_s: float = 20e-6,
+        max_catchup_periods: int = 5,
+        stats: PeriodStats | None = None,
+    ) -> None:
+        if period_ns <= 0:
+            raise ValueError(f"period_ns must be > 0, got {period_ns}")
+        self.period_ns = period_ns
+        self._step = step
+        self._clock = clock
+        self._coarse_margin_ns = coarse_margin_ns
+        self._fine_sleep_s = fine_sleep_s
+        self._max_catchup = max_catchup_periods
+        self.stats = stats or PeriodStats()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        """Run on the calling thread until :meth:`stop`. An exception from ``step`` stops
+        the loop and is kept in ``error`` (and re-raised)."""
+        lower_timer_slack()
+        clock = self._clock
+        deadline = clock()
+        try:
+            while not self._stop.is_set():
+                now = self._wait_until(deadline)
+                self._step(now)
+                end = clock()
+                self.stats.record(now, end)
+                deadline += self.period_ns
+                behind = end - deadline
+                if behind > self._max_catchup * self.period_ns:
+                    skipped = behind // self.period_ns
+                    self.stats.missed += int(skipped)
+                    deadline += skipped * self.period_ns
+        except BaseException as err:
+            self.error = err
+            raise
+
+    def _wait_until(self, deadline_ns: int) -> int:
+        clock = self._clock
+        now = clock()
+        remaining = deadline_ns - now
+        if remaining > self._coarse_margin_ns:
+            time.sleep((remaining - self._coarse_margin_ns) / 1e9)
+            now = clock()
+        while now < deadline_ns and not self._stop.is_set():
+            time.sleep(self._fine_sleep_s)
+            now = clock()
+        return now
+
+    def start(self, name: str = "deadline-loop") -> threading.Thread:
+        """Run the loop on a new daemon thread."""
+        self._thread = threading.Thread(target=self._run_quietly, name=name, daemon=True)
+        self._thread.start()
+        return self._thread
+
+    def _run_quietly(self) -> None:
+        try:
+            self.run()
+        except BaseException:  # kept in self.error; the owner checks it after join()
+            return
+
+    def stop(self, join_timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(join_timeout_s)
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
