@@ -1,0 +1,366 @@
+"""The Zenoh implementation of :class:`shared.transport.Transport`, with QoS per data class.
+
+Opening: :func:`zenoh_config_entries` turns a :class:`~shared.config.ZenohConfig` into the
+zenoh settings it implies (pure, unit-tested); :func:`build_zenoh_config` applies them on top of
+the optional JSON5 ``config_file``; :class:`ZenohTransport` opens the session. Any failure to
+open (unparsable endpoint, port already in use, bad JSON5 file) is a
+:class:`~shared.errors.TransportError` naming the endpoints.
+
+QoS per data class (:data:`QOS`):
+
+============  ================  =========  ============  =======
+class         priority          congest.   reliability   express
+============  ================  =========  ============  =======
+KINEMATIC     REAL_TIME         DROP       BEST_EFFORT   yes
+MODEL         DATA              BLOCK      RELIABLE      no
+CONTROL       INTERACTIVE_HIGH  BLOCK      RELIABLE      yes
+============  ================  =========  ============  =======
+
+Control is express too: it is small and must be prompt, batching buys nothing there.
+
+Which link carries what (measured, zenoh 1.10.2, two peers on loopback, one listening on
+``tcp/…`` + ``udp/…``, the other connecting to both, ``transport/unicast/max_links = 2``): the
+two peers share one transport with two links, ``tcp`` (``reliability=Reliable``) and ``udp``
+(``reliability=BestEffort``), both for priorities 0–7. With a counting UDP and TCP relay placed
+on the two paths, 1000 best-effort REAL_TIME puts of 64 B produced 1000 UDP datagrams
+(90 B each: 26 B of zenoh framing) and 3 bytes of TCP (a keep-alive); 1000 reliable DATA puts
+produced 0 datagrams and 87 000 TCP bytes. So best-effort kinematics really ride UDP when both
+endpoints exist; with a TCP endpoint only they silently ride TCP (and share its head-of-line
+blocking). ``max_links = 1`` keeps a single link (the first one to connect).
+:meth:`ZenohTransport.links` lists the live links so a daemon can log which one it got.
+
+Callbacks only hand off. Subscriber callbacks run *directly* on the zenoh RX thread
+(``Callback(indirect=False)``): the sink must be a hand-off (``RingInbox``, ``FifoInbox``,
+``loop.call_soon_threadsafe``) — zenoh's default indirect mode adds a channel hop to a Python
+thread (tens of µs at p50 on this machine, see ``teleop-bench transport``). Pass
+``direct_callbacks=False`` to get zenoh's indirect mode. Queryable handlers and request
+completions always run on zenoh's indirect Python thread, because a handler does real work
+(serialising a snapshot). Never call zenoh from a sink.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any, Self
+
+import zenoh
+
+from shared.config import ZenohConfig
+from shared.errors import TransportError
+from shared.transport import (
+    DataClass,
+    Publisher,
+    QueryHandler,
+    Received,
+    RepliesCallback,
+    Sink,
+    Subscription,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Qos:
+    """The zenoh publisher settings of one data class."""
+
+    priority: zenoh.Priority
+    congestion_control: zenoh.CongestionControl
+    reliability: zenoh.Reliability
+    express: bool
+
+
+QOS: dict[DataClass, Qos] = {
+    DataClass.KINEMATIC: Qos(
+        zenoh.Priority.REAL_TIME,
+        zenoh.CongestionControl.DROP,
+        zenoh.Reliability.BEST_EFFORT,
+        express=True,
+    ),
+    DataClass.MODEL: Qos(
+        zenoh.Priority.DATA,
+        zenoh.CongestionControl.BLOCK,
+        zenoh.Reliability.RELIABLE,
+        express=False,
+    ),
+    DataClass.CONTROL: Qos(
+        zenoh.Priority.INTERACTIVE_HIGH,
+        zenoh.CongestionControl.BLOCK,
+        zenoh.Reliability.RELIABLE,
+        express=True,
+    ),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class LinkInfo:
+    """One live zenoh link (for logs and tests)."""
+
+    src: str
+    dst: str
+    reliable: bool
+
+    @property
+    def protocol(self) -> str:
+        return self.src.split("/", 1)[0]
+
+
+def zenoh_config_entries(cfg: ZenohConfig) -> list[tuple[str, str]]:
+    """The ``(path, json5 value)`` pairs our config implies, in the order they are applied.
+
+    Scouting: with any endpoint, gossip is off and multicast follows ``multicast_scouting``
+    (``None`` means off); without endpoints zenoh's defaults stay (multicast on), unless
+    ``multicast_scouting`` says otherwise.
+    """
+    has_endpoints = bool(cfg.connect or cfg.listen)
+    entries: list[tuple[str, str]] = [
+        ("mode", json.dumps(cfg.mode)),
+        ("transport/unicast/max_links", json.dumps(cfg.max_links)),
+    ]
+    if cfg.connect:
+        entries.append(("connect/endpoints", json.dumps(list(cfg.connect))))
+    if cfg.listen:
+        entries.append(("listen/endpoints", json.dumps(list(cfg.listen))))
+    multicast = cfg.multicast_scouting
+    if multicast is None and has_endpoints:
+        multicast = False
+    if multicast is not None:
+        entries.append(("scouting/multicast/enabled", json.dumps(multicast)))
+    if has_endpoints:
+        entries.append(("scouting/gossip/enabled", "false"))
+    return entries
+
+
+def build_zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
+    """A ``zenoh.Config``: the JSON5 file first (if any), then our settings on top."""
+    if cfg.config_file is not None:
+        try:
+            text = cfg.config_file.read_text()
+        except OSError as err:
+            raise TransportError(
+                f"zenoh config file {str(cfg.config_file)!r} cannot be read: {err}"
+            ) from None
+        try:
+            zcfg = zenoh.Config.from_json5(text)
+        except zenoh.ZError as err:
+            raise TransportError(
+                f"zenoh config file {str(cfg.config_file)!r} is not valid: {err}"
+            ) from None
+    else:
+        zcfg = zenoh.Config()
+    for path, value in zenoh_config_entries(cfg):
+        try:
+            zcfg.insert_json5(path, value)
+        except zenoh.ZError as err:
+            raise TransportError(f"zenoh setting {path} = {value} rejected: {err}") from None
+    return zcfg
+
+
+class _ZenohPublisher:
+    def __init__(self, pub: zenoh.Publisher) -> None:
+        self._pub = pub
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class _ZenohSubscription:
+    def __init__(self, owner: ZenohTransport, entity: Any) -> None:
+        self._owner = owner
+        self._entity = entity
+        self._done = False
+
+    def undeclare(self) -> None:
+        with self._owner._lock:
+            if self._done:
+                return
+            self._done = True
+            self._owner._entities.discard(self)
+            if not self._owner._closed:
+                self._entity.undeclare()
+
+
+class _Request:
+    """Collects the replies of one query; completes once, when zenoh drops the handler
+    (every queryable finished, or the timeout passed)."""
+
+    def __init__(self, on_replies: RepliesCallback) -> None:
+        self._on_replies = on_replies
+        self._replies: list[bytes] = []
+        self._done = False
+
+    def on_reply(self, reply: zenoh.Reply) -> None:
+        sample = reply.ok
+        if sample is not None:
+            self._replies.append(sample.payload.to_bytes())
+
+    def on_done(self) -> None:
+        if not self._done:
+            self._done = True
+            self._on_replies(self._replies)
+
+
+class ZenohTransport:
+    """A real zenoh session behind the :class:`~shared.transport.Transport` protocol.
+
+    Opens on construction; use as a context manager or call :meth:`close` (idempotent).
+    ``direct_callbacks`` runs subscription sinks on zenoh's RX thread (lowest latency; the
+    sink must only hand off), see the module docstring.
+    """
+
+    def __init__(self, config: ZenohConfig, *, direct_callbacks: bool = True) -> None:
+        self.config = config
+        self._direct = direct_callbacks
+        self._lock = threading.Lock()
+        self._entities: set[_ZenohSubscription] = set()
+        self._publishers: list[_ZenohPublisher] = []
+        self._closed = False
+        zcfg = build_zenoh_config(config)
+        try:
+            self._session = zenoh.open(zcfg)
+        except zenoh.ZError as err:
+            raise TransportError(
+                f"cannot open zenoh session (mode={config.mode}, listen={list(config.listen)}, "
+                f"connect={list(config.connect)}): {err}"
+            ) from None
+
+    # -- Transport protocol ---------------------------------------------------------------
+
+    def now_ns(self) -> int:
+        return time.monotonic_ns()
+
+    def publisher(self, key: str, data_class: DataClass) -> Publisher:
+        if "*" in key or "$" in key:
+            raise TransportError(f"a publisher needs a concrete key, got {key!r}")
+        qos = QOS[data_class]
+        with self._lock:
+            self._check_open()
+            try:
+                pub = self._session.declare_publisher(
+                    key,
+                    priority=qos.priority,
+                    congestion_control=qos.congestion_control,
+                    express=qos.express,
+                    reliability=qos.reliability,
+                )
+            except zenoh.ZError as err:
+                raise TransportError(f"cannot declare publisher on {key!r}: {err}") from None
+            wrapped = _ZenohPublisher(pub)
+            self._publishers.append(wrapped)
+            return wrapped
+
+    def subscribe(self, key: str, sink: Sink) -> Subscription:
+        clock = time.monotonic_ns
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            sink(Received(str(sample.key_expr), sample.payload.to_bytes(), clock()))
+
+        handler = zenoh.handlers.Callback(on_sample, indirect=not self._direct)
+        with self._lock:
+            self._check_open()
+            try:
+                sub = self._session.declare_subscriber(key, handler)
+            except zenoh.ZError as err:
+                raise TransportError(f"cannot subscribe to {key!r}: {err}") from None
+            return self._track(sub)
+
+    def queryable(self, key: str, handler: QueryHandler) -> Subscription:
+        def on_query(query: zenoh.Query) -> None:
+            with query:
+                request = query.payload.to_bytes() if query.payload is not None else b""
+                answer = handler(request)
+                if answer is not None:
+                    query.reply(query.key_expr, answer)
+
+        with self._lock:
+            self._check_open()
+            try:
+                q = self._session.declare_queryable(key, zenoh.handlers.Callback(on_query))
+            except zenoh.ZError as err:
+                raise TransportError(f"cannot declare queryable on {key!r}: {err}") from None
+            return self._track(q)
+
+    def request(
+        self, key: str, payload: bytes, on_replies: RepliesCallback, timeout_s: float = 2.0
+    ) -> None:
+        """Non-blocking: zenoh sends the query and returns; ``on_replies`` runs on zenoh's
+        callback thread once every queryable answered or ``timeout_s`` passed."""
+        call = _Request(on_replies)
+        handler = zenoh.handlers.Callback(call.on_reply, call.on_done)
+        with self._lock:
+            self._check_open()
+            try:
+                self._session.get(
+                    key,
+                    handler,
+                    payload=payload,
+                    timeout=timeout_s,
+                    target=zenoh.QueryTarget.ALL,
+                    consolidation=zenoh.ConsolidationMode.NONE,
+                )
+            except zenoh.ZError as err:
+                raise TransportError(f"cannot query {key!r}: {err}") from None
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._entities.clear()
+            self._publishers.clear()
+        self._session.close()
+
+    # -- extras -----------------------------------------------------------------------------
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def links(self) -> list[LinkInfo]:
+        """The live links of this session (empty once closed)."""
+        with self._lock:
+            if self._closed:
+                return []
+            links = self._session.info.links()
+        return [
+            LinkInfo(
+                str(link.src), str(link.dst), link.reliability != zenoh.Reliability.BEST_EFFORT
+            )
+            for link in links
+        ]
+
+    def wait_for_links(self, count: int = 1, timeout_s: float = 5.0) -> bool:
+        """Wait (sleeping, never spinning) until at least ``count`` links are up; whether
+        they are. For start-up and tests: a daemon does not need to wait."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if len(self.links()) >= count:
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+
+    def _track(self, entity: Any) -> _ZenohSubscription:
+        sub = _ZenohSubscription(self, entity)
+        self._entities.add(sub)
+        return sub
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise TransportError("zenoh transport is closed")
