@@ -12,7 +12,7 @@ import typer
 
 from shared.errors import TeleopError
 
-SUITES: tuple[str, ...] = ()
+SUITES: tuple[str, ...] = ("report",)
 
 app = typer.Typer(
     name="teleop-bench",
