@@ -211,7 +211,7 @@ class DirectionConfig(Frozen):
 class Profile(Frozen):
     """A named, versioned link profile: one :class:`DirectionConfig` per direction."""
 
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9][A-Za-z0-9._+-]*$")
     version: int = Field(default=1, ge=1)
     description: str = ""
     a_to_b: DirectionConfig = DirectionConfig()

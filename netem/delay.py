@@ -116,10 +116,8 @@ class JitterSampler:
         else:
             table = self._table
             assert table is not None
-            pos = _phi(z) * (len(table) - 1)
-            i = int(pos)
-            frac = pos - i
-            x = table[i] if i + 1 >= len(table) else table[i] + frac * (table[i + 1] - table[i])
+            # the empirical distribution itself (no interpolation): exact mean 0, σ 1
+            x = table[min(len(table) - 1, int(_phi(z) * len(table)))]
         return x * cfg.jitter_ms
 
 
