@@ -1,0 +1,121 @@
+"""What every command line of the project shares: the Zenoh options and the error handling.
+
+The options are typer ``Annotated`` aliases, defined once::
+
+    @app.command()
+    def run(
+        config: ConfigFileOpt = None,
+        mode: ModeOpt = None,
+        connect: ConnectOpt = None,
+        listen: ListenOpt = None,
+        zenoh_config: ZenohConfigOpt = None,
+        session: SessionOpt = None,
+    ) -> None:
+        overrides = zenoh_overrides(mode, connect, listen, zenoh_config, session)
+        cfg = load(DaemonConfig, config, overrides)
+        asyncio.run(daemon.run(cfg))
+
+    def main() -> None:
+        run_cli(app)
+
+:func:`zenoh_overrides` returns the dotted keys :func:`shared.config.load` applies on top of the
+TOML file (``zenoh.mode``, ``zenoh.connect``, ``zenoh.listen``, ``zenoh.config_file``,
+``session``); options left out are absent, so the file's values stay. :func:`run_cli` catches
+:class:`~shared.errors.TeleopError`, prints ``Type: message`` to stderr and exits 1.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+
+from shared.errors import TeleopError
+
+T = TypeVar("T")
+
+ConfigFileOpt = Annotated[
+    Path | None,
+    typer.Option("--config", help="TOML configuration file (CLI options override it)."),
+]
+ModeOpt = Annotated[
+    str | None,
+    typer.Option("--mode", help="Zenoh mode: peer, client or router."),
+]
+ConnectOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--connect",
+        help="Zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable). "
+        "Any endpoint switches multicast and gossip scouting off.",
+    ),
+]
+ListenOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--listen",
+        help="Zenoh endpoint to listen on, e.g. udp/0.0.0.0:7448 (repeatable). "
+        "Give a tcp/ and a udp/ endpoint so kinematics ride UDP.",
+    ),
+]
+ZenohConfigOpt = Annotated[
+    Path | None,
+    typer.Option("--zenoh-config", help="Zenoh JSON5 config file, applied before our settings."),
+]
+SessionOpt = Annotated[
+    str | None,
+    typer.Option("--session", help="Session name: every key lives under teleop/<session>/."),
+]
+
+
+def zenoh_overrides(
+    mode: str | None = None,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    zenoh_config: Path | None = None,
+    session: str | None = None,
+    *,
+    zenoh_prefix: str = "zenoh",
+    session_key: str = "session",
+) -> dict[str, Any]:
+    """Dotted overrides for :func:`shared.config.load` from the shared options; only the
+    options actually given appear. ``zenoh_prefix`` is where the daemon's config keeps its
+    :class:`~shared.config.ZenohConfig` (``""`` when the model *is* a ZenohConfig)."""
+    base = f"{zenoh_prefix}." if zenoh_prefix else ""
+    out: dict[str, Any] = {}
+    if mode is not None:
+        out[f"{base}mode"] = mode
+    if connect:
+        out[f"{base}connect"] = list(connect)
+    if listen:
+        out[f"{base}listen"] = list(listen)
+    if zenoh_config is not None:
+        out[f"{base}config_file"] = str(zenoh_config)
+    if session is not None:
+        out[session_key] = session
+    return out
+
+
+def error_line(err: TeleopError) -> str:
+    """``Type: message``, as every CLI prints it."""
+    return f"{type(err).__name__}: {err}"
+
+
+@contextmanager
+def cli_errors() -> Iterator[None]:
+    """Turn a :class:`TeleopError` escaping the block into ``Type: message`` on stderr and
+    exit status 1 (for use inside a typer command)."""
+    try:
+        yield
+    except TeleopError as err:
+        typer.echo(error_line(err), err=True)
+        raise SystemExit(1) from None
+
+
+def run_cli(fn: Callable[[], T]) -> T:
+    """Call ``fn`` (a typer app or any function) under :func:`cli_errors`."""
+    with cli_errors():
+        return fn()
