@@ -1,0 +1,199 @@
+"""Control modes (spec 03): how the haptic device's pose becomes the robot's target pose.
+
+:class:`ModeMapper` is pure: ``update(device_pos, device_quat, engaged, now_ns)`` returns
+``(target_pos, target_quat, active)``. Quaternions are xyzw; positions in metres, world frame.
+
+Modes (:class:`ControlMode`):
+
+- ``direct`` (the MMT default): target = registration ∘ device pose. The registration is the
+  identity at start, so the robot follows the device absolutely; it is re-taken only on a mode
+  or lock switch (so that switching never makes the target jump) and by :meth:`ModeMapper.reset`.
+- ``proportional``: at every engage the device pose and the current target become anchors;
+  target = robot anchor + scale·(device − device anchor), rotation likewise
+  (R_target = ΔR·R_robot_anchor with ΔR = R_device·R_device_anchor⁻¹, world frame). Releasing
+  and re-engaging is a clutch.
+- ``velocity`` ("drag and drop", for fine work): the target moves only by the device's motion
+  over the last step, times ``velocity_gain``; steps below ``velocity_deadband_m`` are ignored
+  and a gap longer than ``max_step_gap_ms`` between updates contributes nothing.
+
+Engage / deadman: while not engaged the target is held and ``active`` is False. Switching mode
+or lock while engaged re-anchors at the current pose: no jump. Axis locks
+(:class:`AxisLock`) restrict each step's change of the target: translation only, rotation only,
+or translation along the target's tool z axis only. (Spec 03's "last joint only" lock is a
+joint-space lock and belongs to the robot side; it is not a pose mapping.)
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import Field
+from scipy.spatial.transform import Rotation
+
+from shared.config import Frozen
+
+Vec = NDArray[np.float64]
+
+
+class ControlMode(StrEnum):
+    DIRECT = "direct"
+    PROPORTIONAL = "proportional"
+    VELOCITY = "velocity"
+
+
+class AxisLock(StrEnum):
+    NONE = "none"
+    TRANSLATION_ONLY = "translation"
+    ROTATION_ONLY = "rotation"
+    TOOL_Z_ONLY = "tool_z"
+
+
+class ModesConfig(Frozen):
+    """Control-mode parameters."""
+
+    mode: ControlMode = ControlMode.DIRECT
+    lock: AxisLock = AxisLock.NONE
+    proportional_scale: float = Field(default=1.0, gt=0.0)
+    velocity_gain: float = Field(default=0.5, gt=0.0)
+    velocity_deadband_m: float = Field(default=0.0, ge=0.0)
+    max_step_gap_ms: float = Field(default=100.0, gt=0.0)
+
+
+def _vec3(x: ArrayLike) -> Vec:
+    return np.asarray(x, dtype=float).reshape(3).copy()
+
+
+def _rot(q: ArrayLike) -> Rotation:
+    return Rotation.from_quat(np.asarray(q, dtype=float).reshape(4))
+
+
+class ModeMapper:
+    """Device pose → robot target pose (see the module docstring)."""
+
+    def __init__(
+        self,
+        config: ModesConfig | None = None,
+        initial_pos: ArrayLike = (0.0, 0.0, 0.0),
+        initial_quat: ArrayLike = (0.0, 0.0, 0.0, 1.0),
+    ) -> None:
+        self.config = config or ModesConfig()
+        self.mode = self.config.mode
+        self.lock = self.config.lock
+        self._target_pos = _vec3(initial_pos)
+        self._target_rot = _rot(initial_quat)
+        # direct-mode registration: target = reg_pos + reg_rot·device_pos, reg_rot·device_rot
+        self._reg_pos = np.zeros(3)
+        self._reg_rot = Rotation.identity()
+        self._dev_anchor_pos = np.zeros(3)
+        self._dev_anchor_rot = Rotation.identity()
+        self._rob_anchor_pos = self._target_pos.copy()
+        self._rob_anchor_rot = self._target_rot
+        self._last_dev: tuple[Vec, Rotation] | None = None
+        self._last_ns: int | None = None
+        self._engaged = False
+        self._reanchor = False
+
+    @property
+    def target(self) -> tuple[Vec, Vec]:
+        return self._target_pos.copy(), self._target_rot.as_quat()
+
+    @property
+    def engaged(self) -> bool:
+        return self._engaged
+
+    def set_mode(self, mode: ControlMode | str, now_ns: int) -> None:
+        """Switch mode; while engaged the next update re-anchors at the current pose."""
+        new = ControlMode(mode)
+        if new != self.mode:
+            self.mode = new
+            self._reanchor = True
+        if self._last_ns is None:
+            self._last_ns = now_ns
+
+    def set_lock(self, lock: AxisLock | str) -> None:
+        """Change the axis lock; re-anchors like a mode switch (no jump when released)."""
+        new = AxisLock(lock)
+        if new != self.lock:
+            self.lock = new
+            self._reanchor = True
+
+    def reset(self, target_pos: ArrayLike, target_quat: ArrayLike) -> None:
+        """Set the target (e.g. to the robot's measured pose) and drop all anchors; direct
+        mode's registration becomes the identity again."""
+        self._target_pos = _vec3(target_pos)
+        self._target_rot = _rot(target_quat)
+        self._reg_pos = np.zeros(3)
+        self._reg_rot = Rotation.identity()
+        self._engaged = False
+        self._last_dev = None
+
+    # ------------------------------------------------------------------ update
+
+    def update(
+        self, device_pos: ArrayLike, device_quat: ArrayLike, engaged: bool, now_ns: int
+    ) -> tuple[Vec, Vec, bool]:
+        """One step: the robot target pose and whether motion is active."""
+        dpos, drot = _vec3(device_pos), _rot(device_quat)
+        if not engaged:
+            self._engaged = False
+            self._last_dev = (dpos, drot)
+            self._last_ns = now_ns
+            return self._target_pos.copy(), self._target_rot.as_quat(), False
+        if not self._engaged:  # engage edge (a switch made while released re-registers too)
+            self._anchor(dpos, drot, engage=not self._reanchor)
+        elif self._reanchor:
+            self._anchor(dpos, drot, engage=False)
+        self._engaged = True
+        self._reanchor = False
+
+        if self.mode == ControlMode.DIRECT:
+            prop_pos = self._reg_pos + self._reg_rot.apply(dpos)
+            prop_rot = self._reg_rot * drot
+        elif self.mode == ControlMode.PROPORTIONAL:
+            scale = self.config.proportional_scale
+            prop_pos = self._rob_anchor_pos + scale * (dpos - self._dev_anchor_pos)
+            delta = drot * self._dev_anchor_rot.inv()
+            prop_rot = Rotation.from_rotvec(delta.as_rotvec() * scale) * self._rob_anchor_rot
+        else:
+            prop_pos, prop_rot = self._velocity_step(dpos, drot, now_ns)
+        self._apply_lock(prop_pos, prop_rot)
+        self._last_dev = (dpos, drot)
+        self._last_ns = now_ns
+        return self._target_pos.copy(), self._target_rot.as_quat(), True
+
+    def _anchor(self, dpos: Vec, drot: Rotation, *, engage: bool) -> None:
+        self._dev_anchor_pos, self._dev_anchor_rot = dpos.copy(), drot
+        self._rob_anchor_pos, self._rob_anchor_rot = self._target_pos.copy(), self._target_rot
+        if not engage:
+            # re-register direct mode so that target == registration ∘ device right now
+            self._reg_rot = self._target_rot * drot.inv()
+            self._reg_pos = self._target_pos - self._reg_rot.apply(dpos)
+
+    def _velocity_step(self, dpos: Vec, drot: Rotation, now_ns: int) -> tuple[Vec, Rotation]:
+        cfg = self.config
+        if self._last_dev is None or self._last_ns is None:
+            return self._target_pos.copy(), self._target_rot
+        if (now_ns - self._last_ns) / 1e6 > cfg.max_step_gap_ms:
+            return self._target_pos.copy(), self._target_rot
+        last_pos, last_rot = self._last_dev
+        step = dpos - last_pos
+        if float(np.linalg.norm(step)) <= cfg.velocity_deadband_m:
+            step = np.zeros(3)
+        rstep = (drot * last_rot.inv()).as_rotvec() * cfg.velocity_gain
+        return (
+            self._target_pos + cfg.velocity_gain * step,
+            Rotation.from_rotvec(rstep) * self._target_rot,
+        )
+
+    def _apply_lock(self, prop_pos: Vec, prop_rot: Rotation) -> None:
+        if self.lock == AxisLock.NONE:
+            self._target_pos, self._target_rot = prop_pos, prop_rot
+        elif self.lock == AxisLock.TRANSLATION_ONLY:
+            self._target_pos = prop_pos
+        elif self.lock == AxisLock.ROTATION_ONLY:
+            self._target_rot = prop_rot
+        else:  # tool z only: the position change projected on the target's z axis
+            z = self._target_rot.apply([0.0, 0.0, 1.0])
+            self._target_pos = self._target_pos + float(np.dot(prop_pos - self._target_pos, z)) * z
