@@ -142,6 +142,11 @@ class DelayTrace:
         self._index = 0
         self._origin_ns: int | None = None
 
+    @property
+    def rows_ms(self) -> list[float]:
+        """The trace's delays, in file order."""
+        return list(self._delays)
+
     def delay_ms(self, now_ns: int) -> float:
         if self._times is None:
             d = self._delays[self._index % len(self._delays)]

@@ -1,0 +1,128 @@
+"""``teleop-netem``: the userspace link emulator (``proxy``), kernel netem commands (``tc``)
+and the profile registry (``profiles list`` / ``profiles show``)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from netem import profiles
+from netem.proxy import ProxyConfig, parse_forward, run
+from netem.tc import commands
+from shared.errors import ConfigError, TeleopError
+
+app = typer.Typer(
+    name="teleop-netem",
+    help="Userspace 5G link emulator between the teleoperation daemons, and tc netem commands.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+profiles_app = typer.Typer(help="List and show link profiles.", no_args_is_help=True)
+app.add_typer(profiles_app, name="profiles")
+
+ProfileOpt = Annotated[
+    str, typer.Option("--profile", "-p", help="a built-in profile name or a .toml profile file")
+]
+
+
+@app.command()
+def proxy(
+    profile: ProfileOpt = "ideal",
+    udp: Annotated[
+        list[str] | None,
+        typer.Option(help="LISTEN=TARGET, e.g. 127.0.0.1:7448=127.0.0.1:7558 (repeatable)"),
+    ] = None,
+    tcp: Annotated[
+        list[str] | None, typer.Option(help="LISTEN=TARGET for a TCP link (repeatable)")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="seed of every random stream")] = 0,
+    stats_json: Annotated[
+        Path | None, typer.Option(help="write JSON stats here every interval and at exit")
+    ] = None,
+    stats_interval_s: Annotated[float, typer.Option(help="stats refresh period")] = 1.0,
+    ready_file: Annotated[
+        Path | None, typer.Option(help="write the bound addresses as JSON once listening")
+    ] = None,
+    quiet: Annotated[bool, typer.Option(help="no live table on the terminal")] = False,
+) -> None:
+    """Forward UDP/TCP links through the emulated link until Ctrl-C / SIGTERM."""
+    prof = profiles.get(profile)
+    udp_specs = tuple(udp or ())
+    tcp_specs = tuple(tcp or ())
+    for spec in (*udp_specs, *tcp_specs):
+        parse_forward(spec)
+    if not udp_specs and not tcp_specs:
+        raise ConfigError("give at least one --udp LISTEN=TARGET or --tcp LISTEN=TARGET")
+    cfg = ProxyConfig(
+        profile=prof,
+        udp=udp_specs,
+        tcp=tcp_specs,
+        seed=seed,
+        stats_json=stats_json,
+        stats_interval_s=stats_interval_s,
+        ready_file=ready_file,
+        live=not quiet,
+    )
+    asyncio.run(run(cfg))
+
+
+@app.command()
+def tc(
+    profile: ProfileOpt,
+    dev: Annotated[str, typer.Option(help="network interface, e.g. eth0")],
+    side: Annotated[
+        str, typer.Option(help="a: this interface is the operator (A) end; b: the remote end")
+    ] = "a",
+    direction: Annotated[
+        str, typer.Option(help="both, egress or ingress (ingress goes through an ifb device)")
+    ] = "both",
+    ifb: Annotated[str, typer.Option(help="ifb device for ingress shaping")] = "ifb0",
+    size_bytes: Annotated[
+        int, typer.Option(help="packet size used for the size-dependent delay")
+    ] = 64,
+    seed: Annotated[int | None, typer.Option(help="netem seed (kernel ≥ 5.19)")] = None,
+) -> None:
+    """Print the tc/netem commands equivalent to a profile (run them as root)."""
+    if side not in ("a", "b"):
+        raise ConfigError(f"--side must be 'a' or 'b', got {side!r}")
+    if direction not in ("both", "egress", "ingress"):
+        raise ConfigError(f"--direction must be both, egress or ingress, got {direction!r}")
+    prof = profiles.get(profile)
+    for line in commands(
+        prof,
+        dev,
+        side=side,  # type: ignore[arg-type]
+        which=direction,  # type: ignore[arg-type]
+        ifb=ifb,
+        size_bytes=size_bytes,
+        seed=seed,
+    ):
+        typer.echo(line)
+
+
+@profiles_app.command("list")
+def profiles_list() -> None:
+    """One line per registered profile."""
+    for p in profiles.all_profiles():
+        typer.echo(f"{p.name:<18} v{p.version}  {p.description}")
+
+
+@profiles_app.command("show")
+def profiles_show(
+    name: Annotated[str, typer.Argument(help="profile name or .toml file")],
+) -> None:
+    """The full validated parameters of a profile, as JSON."""
+    p = profiles.get(name)
+    typer.echo(json.dumps(p.model_dump(mode="json"), indent=2))
+
+
+def main() -> None:
+    try:
+        app()
+    except TeleopError as err:
+        typer.echo(f"{type(err).__name__}: {err}", err=True)
+        raise SystemExit(1) from None
