@@ -5,8 +5,8 @@
 
 Modes (:class:`ControlMode`):
 
-- ``direct`` (the MMT default): target = registration ∘ device pose. The registration is the
-  identity at start, so the robot follows the device absolutely; it is re-taken only on a mode
+- ``direct`` (the MMT default): target position = device position + offset, target rotation =
+  R_offset·R_device. The offset is zero (identity) at start, so the robot follows the device absolutely; it is re-taken only on a mode
   or lock switch (so that switching never makes the target jump) and by :meth:`ModeMapper.reset`.
 - ``proportional``: at every engage the device pose and the current target become anchors;
   target = robot anchor + scale·(device − device anchor), rotation likewise
@@ -83,7 +83,7 @@ class ModeMapper:
         self.lock = self.config.lock
         self._target_pos = _vec3(initial_pos)
         self._target_rot = _rot(initial_quat)
-        # direct-mode registration: target = reg_pos + reg_rot·device_pos, reg_rot·device_rot
+        # direct-mode registration: target = device_pos + reg_pos, reg_rot·device_rot
         self._reg_pos = np.zeros(3)
         self._reg_rot = Rotation.identity()
         self._dev_anchor_pos = np.zeros(3)
@@ -149,7 +149,7 @@ class ModeMapper:
         self._reanchor = False
 
         if self.mode == ControlMode.DIRECT:
-            prop_pos = self._reg_pos + self._reg_rot.apply(dpos)
+            prop_pos = self._reg_pos + dpos
             prop_rot = self._reg_rot * drot
         elif self.mode == ControlMode.PROPORTIONAL:
             scale = self.config.proportional_scale
@@ -167,9 +167,9 @@ class ModeMapper:
         self._dev_anchor_pos, self._dev_anchor_rot = dpos.copy(), drot
         self._rob_anchor_pos, self._rob_anchor_rot = self._target_pos.copy(), self._target_rot
         if not engage:
-            # re-register direct mode so that target == registration ∘ device right now
+            # re-register direct mode (offset) so that the target does not move right now
             self._reg_rot = self._target_rot * drot.inv()
-            self._reg_pos = self._target_pos - self._reg_rot.apply(dpos)
+            self._reg_pos = self._target_pos - dpos
 
     def _velocity_step(self, dpos: Vec, drot: Rotation, now_ns: int) -> tuple[Vec, Rotation]:
         cfg = self.config
