@@ -83,8 +83,8 @@ def test_ik_round_trip_position_and_orientation(arm: ArmKinematics) -> None:
         rot_err = (Rotation.from_quat(got_quat) * Rotation.from_quat(quat).inv()).magnitude()
         assert rot_err < 1e-3
         assert np.linalg.norm(q - Q0) < 1.0  # stayed on the seed's branch
-    q = arm.ik(pos + [0.02, 0, 0], None, Q0)
-    np.testing.assert_allclose(arm.fk(q)[0], pos + [0.02, 0, 0], atol=1e-4)
+    q = arm.ik(pos + np.array([0.02, 0, 0]), None, Q0)
+    np.testing.assert_allclose(arm.fk(q)[0], pos + np.array([0.02, 0, 0]), atol=1e-4)
 
 
 def test_collision_objects_cover_links_and_tool(arm: ArmKinematics) -> None:
