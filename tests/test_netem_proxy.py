@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import socket
 import threading
 import time
@@ -91,7 +92,7 @@ def test_scheduler_runs_in_deadline_order() -> None:
     done = threading.Event()
     now = time.monotonic_ns()
     for k in (30, 10, 20):
-        sched.schedule(now + k * 1_000_000, lambda k=k: got.append(k))
+        sched.schedule(now + k * 1_000_000, functools.partial(got.append, k))
     sched.schedule(now + 40 * 1_000_000, done.set)
     assert done.wait(DEADLINE_S)
     sched.stop()
@@ -190,7 +191,12 @@ def test_tcp_stream_intact_through_lossy_jittery_profile() -> None:
     with running_proxy(cfg) as proxy:
         port = _listen_port(proxy, "tcp")
         c = socket.create_connection(("127.0.0.1", port), timeout=DEADLINE_S)
-        sender = threading.Thread(target=lambda: (c.sendall(payload), c.shutdown(socket.SHUT_WR)))
+
+        def send_all() -> None:
+            c.sendall(payload)
+            c.shutdown(socket.SHUT_WR)
+
+        sender = threading.Thread(target=send_all)
         sender.start()
         received = bytearray()
         while chunk := c.recv(65536):
