@@ -12,7 +12,7 @@ import typer
 
 from shared.errors import TeleopError
 
-SUITES: tuple[str, ...] = ("report",)
+SUITES: tuple[str, ...] = ("report", "transport")
 
 app = typer.Typer(
     name="teleop-bench",
