@@ -35,8 +35,14 @@ def test_loopback_pair_listens_and_connects_to_the_same_endpoints() -> None:
 
 
 def test_wait_until_deadline() -> None:
-    calls = []
-    assert wait_until(lambda: len(calls) > 2 or bool(calls.append(1)), 5.0, 0.001)
+    calls: list[int] = []
+
+    def third_time() -> bool:
+        calls.append(1)
+        return len(calls) >= 3
+
+    assert wait_until(third_time, 5.0, 0.001)
+    assert len(calls) == 3
     assert not wait_until(lambda: False, 0.02)
 
 
