@@ -30,12 +30,15 @@ blocking). ``max_links = 1`` keeps a single link (the first one to connect).
 :meth:`ZenohTransport.links` lists the live links so a daemon can log which one it got.
 
 Callbacks only hand off. Subscriber callbacks run *directly* on the zenoh RX thread
-(``Callback(indirect=False)``): the sink must be a hand-off (``RingInbox``, ``FifoInbox``,
-``loop.call_soon_threadsafe``) — zenoh's default indirect mode adds a channel hop to a Python
-thread (tens of µs at p50 on this machine, see ``teleop-bench transport``). Pass
-``direct_callbacks=False`` to get zenoh's indirect mode. Queryable handlers and request
-completions always run on zenoh's indirect Python thread, because a handler does real work
-(serialising a snapshot). Never call zenoh from a sink.
+(``Callback(indirect=False)``) by default: the sink must be a hand-off (``RingInbox``,
+``FifoInbox``, ``loop.call_soon_threadsafe``). ``direct_callbacks=False`` selects zenoh's
+indirect mode (a zenoh-owned Python thread fed by a channel). Measured with
+``teleop-bench transport`` on the shared 2-core machine (4 s runs, noisy): indirect gave the
+lower one-way p50 (34–40 µs vs 49–57 µs direct), but direct gave the better tail while a 5 MB
+mesh was arriving (burst p99 0.15–0.3 ms direct vs 0.2–2.7 ms indirect). Direct is the default
+because haptics care about the tail; compare with ``teleop-bench transport --indirect``.
+Queryable handlers and request completions always run on zenoh's indirect Python thread,
+because a handler does real work (serialising a snapshot). Never call zenoh from a sink.
 """
 
 from __future__ import annotations
