@@ -193,31 +193,31 @@ class _DelayHistogram:
         self.weight = 1.0
         self.ref_ns: float | None = None
 
-    def rebase(self, base_ns: int) -> None:
+    def rebase(self, base_ns: int) -> float:
         """Keep ``ref_ns <= base_ns < ref_ns + bin_ns`` by shifting whole bins (folding what
-        falls off either end into the edge bins)."""
+        falls off either end into the edge bins). Returns the new ``ref_ns``."""
         if self.ref_ns is None:
             self.ref_ns = float(base_ns)
-            return
+            return self.ref_ns
         k = math.floor((base_ns - self.ref_ns) / self.bin_ns)
         if k == 0:
-            return
+            return self.ref_ns
         n = self.nbins
         if k > 0:
-            k = min(k, n - 1)
-            head = sum(self.bins[: k + 1])
-            self.bins = [head, *self.bins[k + 1 :]] + [0.0] * k
+            head = sum(self.bins[: min(k, n - 1) + 1])
+            self.bins = [head, *self.bins[min(k, n - 1) + 1 :]] + [0.0] * min(k, n - 1)
         else:
             m = min(-k, n - 1)
             tail = sum(self.bins[n - 1 - m :])
             self.bins = [0.0] * m + self.bins[: n - 1 - m] + [tail]
         self.ref_ns += k * self.bin_ns
+        return self.ref_ns
 
-    def add(self, delay_ns: int) -> None:
-        if self.ref_ns is None:
-            self.ref_ns = float(delay_ns)
+    def add(self, delay_ns: int, base_ns: int) -> None:
+        """Count one ``arrival − send``; ``base_ns`` is the current base offset."""
+        ref_ns = self.rebase(base_ns)
         self.weight /= self.forget
-        index = min(self.nbins - 1, max(0, int((delay_ns - self.ref_ns) // self.bin_ns)))
+        index = min(self.nbins - 1, max(0, int((delay_ns - ref_ns) // self.bin_ns)))
         self.bins[index] += self.weight
         self.total += self.weight
         if self.weight > 1e12:
@@ -366,8 +366,7 @@ class JitterBuffer(Generic[T]):
             base.pop()
         base.append((arrival_ns, d))
         if self.config.mode == "adaptive":
-            self._hist.rebase(base[0][1])
-            self._hist.add(d)
+            self._hist.add(d, base[0][1])
             self._target_cache = None
 
     def _playout_of(self, ext: int) -> int:

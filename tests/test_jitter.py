@@ -382,3 +382,21 @@ def test_stats_before_any_sample() -> None:
     assert (s.depth, s.released, s.base_offset_ns, s.effective_delay_ns) == (0, 0, 0, 0)
     assert s.target_delay_ns == 0  # adaptive, empty histogram: min_delay_ms
     assert jb.pop(0) is None and jb.next_pop_ns() is None
+
+
+def test_short_forgetting_renormalises_and_still_tracks_the_jitter() -> None:
+    """With a 10 ms half-life the lazy weights overflow their bound many times; the target
+    must still follow the jitter up and come back down within ~0.1 s after it stops."""
+    rng = random.Random(11)
+    cfg = JitterConfig(forget_half_life_ms=10.0, base_window_ms=50.0)
+    jb: JitterBuffer[int] = JitterBuffer(cfg)
+    delays = [20_000_000 + (rng.randrange(0, 10_000_000) if i < 3000 else 0) for i in range(3400)]
+    seen: dict[int, int] = {}
+
+    def watch(t: int, b: JitterBuffer[int]) -> None:
+        seen[(t - T0 - OFFSET) // 100_000_000] = b.target_delay_ns
+
+    releases, _ = run(jb, arrivals(len(delays), delays.__getitem__), on_tick=watch)
+    assert_grid_exact(releases)
+    assert seen[29] >= 7_000_000
+    assert seen[33] <= 1_000_000

@@ -122,6 +122,7 @@ def test_token_bucket_rate_and_next_ready_time() -> None:
         budget_bytes_per_s=10_000, burst_bytes=3000, chunk_bytes=1000, chunk_overhead_bytes=24
     )
     q.put(1, 1, b"m" * 10_000)
+    assert q.next_ready_ns(0) == 0  # a full bucket: now
     burst = q.pop_ready(0)
     assert len(burst) == 2  # 3000 tokens buy two 1024-byte chunks
     assert q.sent_bytes == 2048
