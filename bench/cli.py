@@ -12,7 +12,7 @@ import typer
 
 from shared.errors import TeleopError
 
-SUITES: tuple[str, ...] = ("report", "transport")
+SUITES: tuple[str, ...] = ("report", "transport", "netem")
 
 app = typer.Typer(
     name="teleop-bench",

@@ -617,6 +617,8 @@ async def serve(proxy: Proxy, stop: asyncio.Event) -> dict[str, Any]:
             while not stop.is_set():
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(stop.wait(), timeout=cfg.stats_interval_s)
+                if cfg.stats_json is None and live is None:
+                    continue  # percentiles cost GIL time: only when someone reads them
                 snap = proxy.snapshot()
                 if cfg.stats_json is not None:
                     write_json_atomic(cfg.stats_json, snap)

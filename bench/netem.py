@@ -1,0 +1,225 @@
+"""``teleop-bench netem``: 1 kHz UDP echo through a real ``teleop-netem proxy`` process.
+
+Processes: this one is the client (sender thread with absolute deadlines and ``time.sleep``,
+receiver thread blocking in ``recv``); a child runs a plain UDP echo server; for each profile
+(``ideal``, ``5g-single``, ``5g-dual``) a child runs the proxy between them. All on loopback,
+so RTT = receive time − the send time carried in the payload, on one ``CLOCK_MONOTONIC``.
+
+For each (profile, size ∈ {64, 1400} B) one spec-08 row: ``rtt_mean_ms``, ``rtt_p50_ms``,
+``rtt_p99_ms``, ``loss_pct``. A direct echo (no proxy) measured in the same run is the
+baseline of ``ideal_added_p50_us`` / ``ideal_added_p99_us``: the RTT quantile through the
+``ideal`` proxy minus the direct one at 64 B (both proxy traversals, there and back).
+
+Targets (issue 3): 5g-single mean RTT 10.6 ms ± 5 % (64 B) and 16.1 ms ± 5 % (1400 B),
+5g-dual 2× ± 10 %, ideal adds ≤ 100 µs at p50 and ≤ 500 µs at p99. ``*_err_pct`` metrics are
+the relative error of each mean against its target.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+
+from bench.results import make_result, print_metrics, write_json
+from netem.profiles import RTT_64_MS, RTT_1400_MS
+
+SUITE = "netem"
+PROFILES = ("ideal", "5g-single", "5g-dual")
+SIZES = (64, 1400)
+HEADER = struct.Struct("<IQ")  # seq, send_ns
+START_DEADLINE_S = 20.0
+TARGETS_MS = {
+    ("5g-single", 64): RTT_64_MS,
+    ("5g-single", 1400): RTT_1400_MS,
+    ("5g-dual", 64): 2 * RTT_64_MS,
+    ("5g-dual", 1400): 2 * RTT_1400_MS,
+}
+
+
+@dataclass(frozen=True)
+class Params:
+    rate_hz: float = 1000.0
+    duration_s: float = 20.0
+    warmup_packets: int = 500
+    drain_s: float = 0.5
+    seed: int = 1
+
+
+def echo_main() -> None:
+    """Child process: echo UDP datagrams back to their sender; prints its port first."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+    sock.bind(("127.0.0.1", 0))
+    print(sock.getsockname()[1], flush=True)
+    while True:
+        data, addr = sock.recvfrom(65535)
+        sock.sendto(data, addr)
+
+
+@contextmanager
+def _child(args: list[str], stdout: Any = subprocess.DEVNULL) -> Iterator[subprocess.Popen[str]]:
+    proc = subprocess.Popen(args, stdout=stdout, stderr=subprocess.DEVNULL, text=True)
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        if proc.stdout is not None:
+            proc.stdout.close()
+
+
+@contextmanager
+def echo_server() -> Iterator[int]:
+    with _child(
+        [sys.executable, "-c", "from bench.netem import echo_main; echo_main()"],
+        stdout=subprocess.PIPE,
+    ) as proc:
+        assert proc.stdout is not None
+        line = proc.stdout.readline().strip()
+        if not line.isdigit():
+            raise RuntimeError(f"echo server did not start (said {line!r})")
+        yield int(line)
+
+
+@contextmanager
+def proxy_process(profile: str, target_port: int, seed: int) -> Iterator[int]:
+    with tempfile.TemporaryDirectory() as tmp:
+        ready = Path(tmp) / "ready.json"
+        args = [
+            sys.executable, "-c", "from netem.cli import main; main()", "proxy",
+            "--profile", profile, "--quiet", "--seed", str(seed),
+            "--udp", f"127.0.0.1:0=127.0.0.1:{target_port}", "--ready-file", str(ready),
+        ]  # fmt: skip
+        with _child(args) as proc:
+            deadline = time.monotonic() + START_DEADLINE_S
+            while not ready.exists():
+                if proc.poll() is not None or time.monotonic() > deadline:
+                    raise RuntimeError(f"teleop-netem proxy -p {profile} did not start")
+                time.sleep(0.02)
+            listen = json.loads(ready.read_text())["udp"][0]["listen"]
+            yield int(listen.rsplit(":", 1)[1])
+
+
+def echo_run(port: int, size_bytes: int, p: Params) -> dict[str, float]:
+    """Send ``size_bytes`` datagrams at ``rate_hz`` for ``duration_s`` to 127.0.0.1:port."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+    sock.connect(("127.0.0.1", port))
+    sock.settimeout(0.1)
+    n = int(p.duration_s * p.rate_hz)
+    rtt_ns = np.full(n, -1, dtype=np.int64)
+    done = threading.Event()
+
+    def receive() -> None:
+        while not done.is_set():
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                continue
+            now = time.monotonic_ns()
+            seq, sent = HEADER.unpack_from(data)
+            if 0 <= seq < n and rtt_ns[seq] < 0:
+                rtt_ns[seq] = now - sent
+
+    rx = threading.Thread(target=receive, daemon=True)
+    rx.start()
+    pad = b"\0" * max(0, size_bytes - HEADER.size)
+    period_ns = round(1e9 / p.rate_hz)
+    start = time.monotonic_ns() + 10_000_000
+    for seq in range(n):
+        deadline = start + seq * period_ns
+        wait = deadline - time.monotonic_ns()
+        if wait > 0:
+            time.sleep(wait / 1e9)
+        sock.send(HEADER.pack(seq, time.monotonic_ns()) + pad)
+    time.sleep(p.drain_s)
+    done.set()
+    rx.join(5.0)
+    sock.close()
+    kept = rtt_ns[p.warmup_packets :]
+    got = kept[kept >= 0] / 1e6
+    if got.size == 0:
+        return {"rtt_mean_ms": float("nan"), "rtt_p50_ms": float("nan"),
+                "rtt_p99_ms": float("nan"), "loss_pct": 100.0}  # fmt: skip
+    return {
+        "rtt_mean_ms": float(got.mean()),
+        "rtt_p50_ms": float(np.percentile(got, 50)),
+        "rtt_p99_ms": float(np.percentile(got, 99)),
+        "loss_pct": 100.0 * (1.0 - got.size / kept.size),
+    }
+
+
+def run(p: Params) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    rows: list[dict[str, Any]] = []
+    direct: dict[int, dict[str, float]] = {}
+    with echo_server() as eport:
+        for size in SIZES:
+            direct[size] = echo_run(eport, size, p)
+            rows.append({"profile": "direct", "size_bytes": size, **direct[size]})
+        for profile in PROFILES:
+            with proxy_process(profile, eport, p.seed) as pport:
+                for size in SIZES:
+                    rows.append({"profile": profile, "size_bytes": size,
+                                 **echo_run(pport, size, p)})  # fmt: skip
+    metrics: dict[str, float] = {}
+    by = {(r["profile"], r["size_bytes"]): r for r in rows}
+    for size in SIZES:
+        suffix = "" if size == 64 else f"_{size}b"
+        ideal = by[("ideal", size)]
+        metrics[f"ideal_added_p50_us{suffix}"] = 1000 * (
+            ideal["rtt_p50_ms"] - direct[size]["rtt_p50_ms"]
+        )
+        metrics[f"ideal_added_p99_us{suffix}"] = 1000 * (
+            ideal["rtt_p99_ms"] - direct[size]["rtt_p99_ms"]
+        )
+    metrics["direct_rtt_p50_us"] = 1000 * direct[64]["rtt_p50_ms"]
+    metrics["direct_rtt_p99_us"] = 1000 * direct[64]["rtt_p99_ms"]
+    for (profile, size), target in TARGETS_MS.items():
+        row = by[(profile, size)]
+        key = profile.replace("-", "_")
+        metrics[f"{key}_{size}b_rtt_mean_ms"] = row["rtt_mean_ms"]
+        metrics[f"{key}_{size}b_err_pct"] = 100.0 * (row["rtt_mean_ms"] - target) / target
+    return rows, metrics
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("netem")
+    def netem(
+        quick: bool = typer.Option(False, "--quick", help="3 s per condition instead of 20 s"),
+        json_path: Path | None = typer.Option(None, "--json", help="write spec-08 JSON here"),
+        duration_s: float | None = typer.Option(None, help="seconds per condition (overrides)"),
+        seed: int = typer.Option(1, help="proxy seed"),
+    ) -> None:
+        """RTT of a 1 kHz UDP echo through the link emulator per 5G profile and size, and
+        the emulator's own added latency in 'ideal' against a direct echo."""
+        params = Params(
+            duration_s=duration_s if duration_s is not None else (3.0 if quick else 20.0),
+            seed=seed,
+        )
+        rows, metrics = run(params)
+        result = make_result(SUITE, quick=quick, params=asdict(params), metrics=metrics, rows=rows)
+        for r in rows:
+            typer.echo(
+                f"{r['profile']:<10} {r['size_bytes']:>5} B  mean {r['rtt_mean_ms']:8.3f} ms  "
+                f"p50 {r['rtt_p50_ms']:8.3f}  p99 {r['rtt_p99_ms']:8.3f}  loss {r['loss_pct']:.2f} %"
+            )
+        print_metrics(result)
+        write_json(result, json_path)
