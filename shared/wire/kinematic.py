@@ -78,7 +78,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 from shared.errors import WireError
 
@@ -131,16 +131,21 @@ _QSTEP = _H / _QHALF
 _QSCALE = _QHALF / _H
 _QTOP = 2 * _QHALF  # 32766; the code 32767 is invalid
 _M15 = 0x7FFF
+_N2_MIN = (1.0 - UNIT_TOLERANCE) ** 2
+_N2_MAX = (1.0 + UNIT_TOLERANCE) ** 2
+_U32 = 0xFFFFFFFF
+_U64 = 2**64 - 1
 _QSPARE = 1 << 13  # bit 45 of the field is bit 13 of its high u16
 
 # header(4) tag seq send_ns | pos lo64 hi8 | quat lo32 hi16 | vel | force
 _OP_HEAD = struct.Struct("<BBBBHIQQBIHhhhhhh")
 # header(4) tag seq send_ns echo_seq echo_hold | pos | quat | force
 _RM_HEAD = struct.Struct("<BBBBHIQIHQBIHhhh")
+_OP_BODY = struct.Struct("<4xHIQQBIHhhhhhh")  # the same without the 4 header bytes
+_RM_BODY = struct.Struct("<4xHIQIHQBIHhhh")
 _OBJ = struct.Struct("<HHQBIH")
 _OBJ_VEL = struct.Struct("<HHQBIHhhh")
 _VEC16 = struct.Struct("<hhh")
-_HEADER = struct.Struct("<BBBB")
 
 OP_FIXED_SIZE = _OP_HEAD.size  # 45
 RM_FIXED_SIZE = _RM_HEAD.size  # 45
@@ -246,15 +251,17 @@ def encoded_size(kind: int, n_objects: int, flags: int = 0) -> int:
 
 
 # ---------------------------------------------------------------------------- quantisers
+# Small, allocation-light helpers: the hot path runs at 1 kHz on each side.
 
 
 def _pos(p: Vec3, what: str) -> tuple[int, int]:
+    """Three int24 steps of 5 µm packed as (low 64 bits, high 8 bits)."""
     try:
         x, y, z = p
         ix = round(x * _POS_SCALE)
         iy = round(y * _POS_SCALE)
         iz = round(z * _POS_SCALE)
-    except (ValueError, TypeError, OverflowError) as e:
+    except (ValueError, TypeError, OverflowError) as e:  # NaN, inf, wrong shape or type
         raise WireError(f"{what} = {p!r}: not three finite numbers") from e
     if not (
         -_POS_MAX <= ix <= _POS_MAX and -_POS_MAX <= iy <= _POS_MAX and -_POS_MAX <= iz <= _POS_MAX
@@ -268,6 +275,7 @@ def _unpos(lo: int, hi: int) -> Vec3:
     ux = lo & _M24
     uy = (lo >> 24) & _M24
     uz = (lo >> 48) | (hi << 16)
+    # two's complement sign extension: subtract 2**24 when bit 23 is set
     return (
         (ux - ((ux & _SIGN24) << 1)) * POSITION_RESOLUTION_M,
         (uy - ((uy & _SIGN24) << 1)) * POSITION_RESOLUTION_M,
@@ -276,6 +284,7 @@ def _unpos(lo: int, hi: int) -> Vec3:
 
 
 def _sat3(v: Vec3, scale: float, what: str) -> tuple[int, int, int]:
+    """Three int16 steps of 1/scale, saturating at ±32767 steps."""
     try:
         x, y, z = v
         ix = round(x * scale)
@@ -299,13 +308,14 @@ def _sat3(v: Vec3, scale: float, what: str) -> tuple[int, int, int]:
 
 
 def _quat(q: Quat, what: str) -> tuple[int, int]:
+    """The 48-bit smallest-three field as (low 32 bits, high 16 bits)."""
     try:
         x, y, z, w = q
         n2 = x * x + y * y + z * z + w * w
     except (ValueError, TypeError) as e:
         raise WireError(f"{what} = {q!r}: not four numbers") from e
     # NaN fails every comparison, inf fails the upper bound
-    if not (1.0 - 2.0 * UNIT_TOLERANCE) <= n2 <= (1.0 + 2.0 * UNIT_TOLERANCE):
+    if not _N2_MIN <= n2 <= _N2_MAX:
         raise WireError(f"{what} = {q!r}: not a unit quaternion (x, y, z, w)")
     ax, ay, az, aw = abs(x), abs(y), abs(z), abs(w)
     if ax >= ay and ax >= az and ax >= aw:
@@ -319,13 +329,11 @@ def _quat(q: Quat, what: str) -> tuple[int, int]:
     s = _QSCALE / math.sqrt(n2)
     if big < 0.0:
         s = -s
+    # After normalisation |a|, |b|, |c| ≤ |big| and a² + big² ≤ 1, so each is ≤ 1/√2 up to
+    # a few ulps: round(·) stays within ±16383 and every code within 0..32766. No clamp needed.
     qa = round(a * s) + _QHALF
     qb = round(b * s) + _QHALF
     qc = round(c * s) + _QHALF
-    # |component| ≤ 1/√2 up to rounding: clamp the last step
-    qa = 0 if qa < 0 else (_QTOP if qa > _QTOP else qa)
-    qb = 0 if qb < 0 else (_QTOP if qb > _QTOP else qb)
-    qc = 0 if qc < 0 else (_QTOP if qc > _QTOP else qc)
     return qa | (qb << 15) | ((qc & 0x3) << 30), (qc >> 2) | (i << 14)
 
 
@@ -343,6 +351,7 @@ def _unquat(lo: int, hi: int) -> Quat:
     s = a * a + b * b + c * c
     big = math.sqrt(1.0 - s) if s < 1.0 else 0.0
     lim = big + DECODE_QUAT_TOLERANCE
+    # the dropped component was the largest; this also implies a² + b² + c² ≤ 3/4
     if abs(a) > lim or abs(b) > lim or abs(c) > lim:
         raise WireError("orientation: the dropped component is not the largest")
     i = hi >> 14
@@ -355,52 +364,149 @@ def _unquat(lo: int, hi: int) -> Quat:
     return (a, b, big, c)
 
 
-def _check_u(value: int, bits: int, what: str) -> None:
-    if type(value) is not int or not 0 <= value < (1 << bits):
-        raise WireError(f"{what} = {value!r}: must be an integer in 0..{(1 << bits) - 1}")
+# ---------------------------------------------------------------------------- constructors
+# Frozen dataclasses set every field through object.__setattr__ in __init__; the decoders
+# build thousands of samples a second, so they set the slots directly (same result, no
+# __post_init__ exists, about twice as fast).
+
+_new = object.__new__
+_os_set = tuple(getattr(ObjectState, f.name).__set__ for f in fields(ObjectState))
+_op_set = tuple(getattr(OperatorSample, f.name).__set__ for f in fields(OperatorSample))
+_rm_set = tuple(getattr(RemoteSample, f.name).__set__ for f in fields(RemoteSample))
 
 
-def _check_seq(seq: int, what: str) -> None:
-    if type(seq) is not int or not 0 <= seq <= SEQ_MAX:
-        raise WireError(f"{what} = {seq!r}: must be an integer in 0..{SEQ_MAX:#x}")
+def _object(oid: int, ver: int, pos: Vec3, q: Quat, vel: Vec3 | None) -> ObjectState:
+    s_id, s_ver, s_pos, s_q, s_vel = _os_set
+    o = _new(ObjectState)
+    s_id(o, oid)
+    s_ver(o, ver)
+    s_pos(o, pos)
+    s_q(o, q)
+    s_vel(o, vel)
+    return o
 
 
-def _check_objects(objects: tuple[ObjectState, ...]) -> None:
-    if len(objects) > MAX_OBJECTS:
-        raise WireError(f"{len(objects)} objects: at most {MAX_OBJECTS} per sample")
-    if len(objects) > 1 and len({o.object_id for o in objects}) != len(objects):
-        raise WireError("objects: duplicate object id")
+def _operator(
+    session_tag: int,
+    seq: int,
+    send_ns: int,
+    ee_position_m: Vec3,
+    ee_orientation_xyzw: Quat,
+    ee_velocity_m_s: Vec3,
+    predicted_force_n: Vec3,
+    buttons: int,
+    engaged: bool,
+    objects: tuple[ObjectState, ...],
+) -> OperatorSample:
+    (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9) = _op_set
+    o = _new(OperatorSample)
+    s0(o, session_tag)
+    s1(o, seq)
+    s2(o, send_ns)
+    s3(o, ee_position_m)
+    s4(o, ee_orientation_xyzw)
+    s5(o, ee_velocity_m_s)
+    s6(o, predicted_force_n)
+    s7(o, buttons)
+    s8(o, engaged)
+    s9(o, objects)
+    return o
 
 
-def _check_obj_ids(o: ObjectState) -> None:
-    _check_u(o.object_id, 16, "object_id")
-    _check_u(o.version, 32, "version")
+def _remote(
+    session_tag: int,
+    seq: int,
+    send_ns: int,
+    echo_seq: int | None,
+    echo_hold_us: int,
+    ee_position_m: Vec3,
+    ee_orientation_xyzw: Quat,
+    tool_force_n: Vec3,
+    tool_torque_nm: Vec3 | None,
+    ee_velocity_m_s: Vec3 | None,
+    objects: tuple[ObjectState, ...],
+    holding: bool,
+    monitor_intervening: bool,
+    in_contact: bool,
+) -> RemoteSample:
+    (s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11, s12, s13) = _rm_set
+    o = _new(RemoteSample)
+    s0(o, session_tag)
+    s1(o, seq)
+    s2(o, send_ns)
+    s3(o, echo_seq)
+    s4(o, echo_hold_us)
+    s5(o, ee_position_m)
+    s6(o, ee_orientation_xyzw)
+    s7(o, tool_force_n)
+    s8(o, tool_torque_nm)
+    s9(o, ee_velocity_m_s)
+    s10(o, objects)
+    s11(o, holding)
+    s12(o, monitor_intervening)
+    s13(o, in_contact)
+    return o
 
 
 # ---------------------------------------------------------------------------- encoders
 
 
+def _explain_ints(what: str, *checks: tuple[str, object, int]) -> WireError:
+    for name, value, top in checks:
+        if type(value) is not int or not 0 <= value <= top:
+            return WireError(f"{name} = {value!r}: must be an integer in 0..{top:#x}")
+    return WireError(f"{what}: invalid")  # pragma: no cover - only called after a failed check
+
+
+def _objects_ok(objects: tuple[ObjectState, ...]) -> None:
+    n = len(objects)
+    if n > MAX_OBJECTS:
+        raise WireError(f"{n} objects: at most {MAX_OBJECTS} per sample")
+    if n > 1 and len({o.object_id for o in objects}) != n:
+        raise WireError("objects: duplicate object id")
+
+
+def _ids(o: ObjectState) -> tuple[int, int]:
+    oid, ver = o.object_id, o.version
+    if not (type(oid) is int and 0 <= oid <= 0xFFFF and type(ver) is int and 0 <= ver <= _U32):
+        raise _explain_ints("object", ("object_id", oid, 0xFFFF), ("version", ver, _U32))
+    return oid, ver & 0xFFFF
+
+
 def encode_operator(s: OperatorSample) -> bytes:
     """Encode an operator sample (45 + 19·n bytes). Raises WireError on invalid values."""
-    _check_u(s.session_tag, 16, "session_tag")
-    _check_seq(s.seq, "seq")
-    _check_u(s.send_ns, 64, "send_ns")
-    _check_u(s.buttons, 4, "buttons")
+    tag, seq, send_ns, buttons = s.session_tag, s.seq, s.send_ns, s.buttons
+    if not (
+        type(tag) is int
+        and 0 <= tag <= 0xFFFF
+        and type(seq) is int
+        and 0 <= seq <= SEQ_MAX
+        and type(send_ns) is int
+        and 0 <= send_ns <= _U64
+        and type(buttons) is int
+        and 0 <= buttons <= OP_BUTTONS_MASK
+    ):
+        raise _explain_ints(
+            "OperatorSample",
+            ("session_tag", tag, 0xFFFF),
+            ("seq", seq, SEQ_MAX),
+            ("send_ns", send_ns, _U64),
+            ("buttons", buttons, OP_BUTTONS_MASK),
+        )
     objects = s.objects
-    _check_objects(objects)
+    _objects_ok(objects)
     plo, phi = _pos(s.ee_position_m, "ee_position_m")
     qlo, qhi = _quat(s.ee_orientation_xyzw, "ee_orientation_xyzw")
     vx, vy, vz = _sat3(s.ee_velocity_m_s, _VEL_SCALE, "ee_velocity_m_s")
     fx, fy, fz = _sat3(s.predicted_force_n, _FORCE_SCALE, "predicted_force_n")
-    flags = s.buttons | (OP_ENGAGED if s.engaged else 0)
     head = _OP_HEAD.pack(
         KINEMATIC_VERSION,
         KIND_OPERATOR,
-        flags,
+        buttons | OP_ENGAGED if s.engaged else buttons,
         len(objects),
-        s.session_tag,
-        s.seq,
-        s.send_ns,
+        tag,
+        seq,
+        send_ns,
         plo,
         phi,
         qlo,
@@ -416,36 +522,48 @@ def encode_operator(s: OperatorSample) -> bytes:
         return head
     parts = [head]
     for o in objects:
-        _check_obj_ids(o)
+        oid, ver = _ids(o)
         if o.velocity_m_s is not None:
             raise WireError("operator samples carry no object velocities")
         plo, phi = _pos(o.position_m, "object position_m")
         qlo, qhi = _quat(o.orientation_xyzw, "object orientation_xyzw")
-        parts.append(_OBJ.pack(o.object_id, o.version & 0xFFFF, plo, phi, qlo, qhi))
+        parts.append(_OBJ.pack(oid, ver, plo, phi, qlo, qhi))
     return b"".join(parts)
 
 
 def encode_remote(s: RemoteSample) -> bytes:
     """Encode a remote sample (45 + 19·n bytes plus optional parts). Raises WireError."""
-    _check_u(s.session_tag, 16, "session_tag")
-    _check_seq(s.seq, "seq")
-    _check_u(s.send_ns, 64, "send_ns")
-    if s.echo_seq is None:
-        echo = SEQ_NONE
-    else:
-        _check_seq(s.echo_seq, "echo_seq")
-        echo = s.echo_seq
-    hold = s.echo_hold_us
-    if type(hold) is not int or hold < 0:
-        raise WireError(f"echo_hold_us = {hold!r}: must be a non-negative integer")
+    tag, seq, send_ns, hold = s.session_tag, s.seq, s.send_ns, s.echo_hold_us
+    echo = SEQ_NONE if s.echo_seq is None else s.echo_seq
+    if not (
+        type(tag) is int
+        and 0 <= tag <= 0xFFFF
+        and type(seq) is int
+        and 0 <= seq <= SEQ_MAX
+        and type(send_ns) is int
+        and 0 <= send_ns <= _U64
+        and type(echo) is int
+        and 0 <= echo <= SEQ_NONE
+        and (echo != SEQ_NONE or s.echo_seq is None)
+        and type(hold) is int
+        and hold >= 0
+    ):
+        raise _explain_ints(
+            "RemoteSample",
+            ("session_tag", tag, 0xFFFF),
+            ("seq", seq, SEQ_MAX),
+            ("send_ns", send_ns, _U64),
+            ("echo_seq", SEQ_MAX if s.echo_seq is None else s.echo_seq, SEQ_MAX),
+            ("echo_hold_us", hold, _U64),
+        )
     if hold > ECHO_HOLD_MAX_US:
         hold = ECHO_HOLD_MAX_US
     objects = s.objects
-    _check_objects(objects)
-    has_vel = s.ee_velocity_m_s is not None
+    _objects_ok(objects)
+    torque, vel = s.tool_torque_nm, s.ee_velocity_m_s
     flags = (
-        (RM_HAS_TORQUE if s.tool_torque_nm is not None else 0)
-        | (RM_HAS_VELOCITIES if has_vel else 0)
+        (0 if torque is None else RM_HAS_TORQUE)
+        | (0 if vel is None else RM_HAS_VELOCITIES)
         | (RM_HOLDING if s.holding else 0)
         | (RM_MONITOR_INTERVENING if s.monitor_intervening else 0)
         | (RM_IN_CONTACT if s.in_contact else 0)
@@ -458,9 +576,9 @@ def encode_remote(s: RemoteSample) -> bytes:
         KIND_REMOTE,
         flags,
         len(objects),
-        s.session_tag,
-        s.seq,
-        s.send_ns,
+        tag,
+        seq,
+        send_ns,
         echo,
         hold,
         plo,
@@ -471,61 +589,46 @@ def encode_remote(s: RemoteSample) -> bytes:
         fy,
         fz,
     )
-    if not flags & (RM_HAS_TORQUE | RM_HAS_VELOCITIES) and not objects:
+    if torque is None and vel is None and not objects:
         return head
     parts = [head]
-    if s.tool_torque_nm is not None:
-        parts.append(_VEC16.pack(*_sat3(s.tool_torque_nm, _TORQUE_SCALE, "tool_torque_nm")))
-    if s.ee_velocity_m_s is not None:
-        parts.append(_VEC16.pack(*_sat3(s.ee_velocity_m_s, _VEL_SCALE, "ee_velocity_m_s")))
+    if torque is not None:
+        parts.append(_VEC16.pack(*_sat3(torque, _TORQUE_SCALE, "tool_torque_nm")))
+    if vel is not None:
+        parts.append(_VEC16.pack(*_sat3(vel, _VEL_SCALE, "ee_velocity_m_s")))
     for o in objects:
-        _check_obj_ids(o)
+        oid, ver = _ids(o)
         plo, phi = _pos(o.position_m, "object position_m")
         qlo, qhi = _quat(o.orientation_xyzw, "object orientation_xyzw")
-        if has_vel:
+        if vel is not None:
             if o.velocity_m_s is None:
                 raise WireError("every object needs velocity_m_s when ee_velocity_m_s is given")
             vx, vy, vz = _sat3(o.velocity_m_s, _VEL_SCALE, "object velocity_m_s")
-            parts.append(
-                _OBJ_VEL.pack(o.object_id, o.version & 0xFFFF, plo, phi, qlo, qhi, vx, vy, vz)
-            )
+            parts.append(_OBJ_VEL.pack(oid, ver, plo, phi, qlo, qhi, vx, vy, vz))
         else:
             if o.velocity_m_s is not None:
                 raise WireError("object velocity_m_s given but ee_velocity_m_s is None")
-            parts.append(_OBJ.pack(o.object_id, o.version & 0xFFFF, plo, phi, qlo, qhi))
+            parts.append(_OBJ.pack(oid, ver, plo, phi, qlo, qhi))
     return b"".join(parts)
 
 
 def encode(sample: KinematicSample) -> bytes:
     """Encode an operator or remote sample. Raises WireError on invalid values."""
-    if type(sample) is OperatorSample:
-        return encode_operator(sample)
-    if type(sample) is RemoteSample:
-        return encode_remote(sample)
-    raise WireError(f"cannot encode {type(sample).__name__} as a kinematic sample")
+    cls = type(sample)
+    if cls is OperatorSample:
+        return encode_operator(sample)  # type: ignore[arg-type]
+    if cls is RemoteSample:
+        return encode_remote(sample)  # type: ignore[arg-type]
+    raise WireError(f"cannot encode {cls.__name__} as a kinematic sample")
 
 
 # ---------------------------------------------------------------------------- decoders
 
 
-def _header(data: BytesLike, kind: int | None) -> tuple[int, int, int]:
-    if type(data) is not bytes:
-        if not isinstance(data, bytes | bytearray | memoryview):
-            raise WireError(f"kinematic sample must be bytes, got {type(data).__name__}")
-        data = bytes(data)
-    if len(data) < 4:
-        raise WireError(f"kinematic sample of {len(data)} bytes: too short for a header")
-    version, k, flags, n = _HEADER.unpack_from(data)
-    if version != KINEMATIC_VERSION:
-        raise WireError(f"kinematic format version {version}, expected {KINEMATIC_VERSION}")
-    if kind is not None and k != kind:
-        raise WireError(f"kinematic kind {k}, expected {kind}")
-    return k, flags, n
-
-
-def _dup_check(ids: list[int]) -> None:
-    if len(set(ids)) != len(ids):
-        raise WireError("objects: duplicate object id")
+def _as_bytes(data: BytesLike) -> bytes:
+    if isinstance(data, bytes | bytearray | memoryview):
+        return bytes(data)
+    raise WireError(f"kinematic sample must be bytes, got {type(data).__name__}")
 
 
 def _decode_operator(data: bytes, flags: int, n: int) -> OperatorSample:
@@ -534,9 +637,7 @@ def _decode_operator(data: bytes, flags: int, n: int) -> OperatorSample:
     size = OP_FIXED_SIZE + OBJ_SIZE * n
     if len(data) != size:
         raise WireError(f"operator sample of {len(data)} bytes, expected {size} for {n} objects")
-    (_, _, _, _, tag, seq, send_ns, plo, phi, qlo, qhi, vx, vy, vz, fx, fy, fz) = (
-        _OP_HEAD.unpack_from(data)
-    )
+    tag, seq, send_ns, plo, phi, qlo, qhi, vx, vy, vz, fx, fy, fz = _OP_BODY.unpack_from(data)
     if seq > SEQ_MAX:
         raise WireError(f"seq = {seq:#x}: not a sequence number")
     objects: tuple[ObjectState, ...] = ()
@@ -546,11 +647,11 @@ def _decode_operator(data: bytes, flags: int, n: int) -> OperatorSample:
         for _ in range(n):
             oid, ver, olo, ohi, oqlo, oqhi = _OBJ.unpack_from(data, off)
             off += OBJ_SIZE
-            objs.append(ObjectState(oid, ver, _unpos(olo, ohi), _unquat(oqlo, oqhi)))
-        if n > 1:
-            _dup_check([o.object_id for o in objs])
+            objs.append(_object(oid, ver, _unpos(olo, ohi), _unquat(oqlo, oqhi), None))
+        if n > 1 and len({o.object_id for o in objs}) != n:
+            raise WireError("objects: duplicate object id")
         objects = tuple(objs)
-    return OperatorSample(
+    return _operator(
         tag,
         seq,
         send_ns,
@@ -559,7 +660,7 @@ def _decode_operator(data: bytes, flags: int, n: int) -> OperatorSample:
         (vx * VELOCITY_RESOLUTION_M_S, vy * VELOCITY_RESOLUTION_M_S, vz * VELOCITY_RESOLUTION_M_S),
         (fx * FORCE_RESOLUTION_N, fy * FORCE_RESOLUTION_N, fz * FORCE_RESOLUTION_N),
         flags & OP_BUTTONS_MASK,
-        bool(flags & OP_ENGAGED),
+        flags & OP_ENGAGED != 0,
         objects,
     )
 
@@ -570,9 +671,7 @@ def _decode_remote(data: bytes, flags: int, n: int) -> RemoteSample:
     size = encoded_size(KIND_REMOTE, n, flags)
     if len(data) != size:
         raise WireError(f"remote sample of {len(data)} bytes, expected {size} for {n} objects")
-    (_, _, _, _, tag, seq, send_ns, echo, hold, plo, phi, qlo, qhi, fx, fy, fz) = (
-        _RM_HEAD.unpack_from(data)
-    )
+    tag, seq, send_ns, echo, hold, plo, phi, qlo, qhi, fx, fy, fz = _RM_BODY.unpack_from(data)
     if seq > SEQ_MAX:
         raise WireError(f"seq = {seq:#x}: not a sequence number")
     off = RM_FIXED_SIZE
@@ -581,7 +680,7 @@ def _decode_remote(data: bytes, flags: int, n: int) -> RemoteSample:
         tx, ty, tz = _VEC16.unpack_from(data, off)
         off += VEC16_SIZE
         torque = (tx * TORQUE_RESOLUTION_NM, ty * TORQUE_RESOLUTION_NM, tz * TORQUE_RESOLUTION_NM)
-    has_vel = bool(flags & RM_HAS_VELOCITIES)
+    has_vel = flags & RM_HAS_VELOCITIES
     vel: Vec3 | None = None
     if has_vel:
         vx, vy, vz = _VEC16.unpack_from(data, off)
@@ -607,11 +706,11 @@ def _decode_remote(data: bytes, flags: int, n: int) -> RemoteSample:
                 oid, ver, olo, ohi, oqlo, oqhi = _OBJ.unpack_from(data, off)
                 off += OBJ_SIZE
                 ovel = None
-            objs.append(ObjectState(oid, ver, _unpos(olo, ohi), _unquat(oqlo, oqhi), ovel))
-        if n > 1:
-            _dup_check([o.object_id for o in objs])
+            objs.append(_object(oid, ver, _unpos(olo, ohi), _unquat(oqlo, oqhi), ovel))
+        if n > 1 and len({o.object_id for o in objs}) != n:
+            raise WireError("objects: duplicate object id")
         objects = tuple(objs)
-    return RemoteSample(
+    return _remote(
         tag,
         seq,
         send_ns,
@@ -623,29 +722,48 @@ def _decode_remote(data: bytes, flags: int, n: int) -> RemoteSample:
         torque,
         vel,
         objects,
-        bool(flags & RM_HOLDING),
-        bool(flags & RM_MONITOR_INTERVENING),
-        bool(flags & RM_IN_CONTACT),
+        flags & RM_HOLDING != 0,
+        flags & RM_MONITOR_INTERVENING != 0,
+        flags & RM_IN_CONTACT != 0,
     )
+
+
+def _header(data: bytes) -> tuple[int, int, int]:
+    if len(data) < 4:
+        raise WireError(f"kinematic sample of {len(data)} bytes: too short for a header")
+    version, kind, flags, n = data[:4]
+    if version != KINEMATIC_VERSION:
+        raise WireError(f"kinematic format version {version}, expected {KINEMATIC_VERSION}")
+    return kind, flags, n
 
 
 def decode_operator(data: BytesLike) -> OperatorSample:
     """Decode an operator sample; raises WireError for anything else or anything invalid."""
-    _, flags, n = _header(data, KIND_OPERATOR)
-    return _decode_operator(bytes(data), flags, n)
+    if type(data) is not bytes:
+        data = _as_bytes(data)
+    kind, flags, n = _header(data)
+    if kind != KIND_OPERATOR:
+        raise WireError(f"kinematic kind {kind}, expected {KIND_OPERATOR} (operator)")
+    return _decode_operator(data, flags, n)
 
 
 def decode_remote(data: BytesLike) -> RemoteSample:
     """Decode a remote sample; raises WireError for anything else or anything invalid."""
-    _, flags, n = _header(data, KIND_REMOTE)
-    return _decode_remote(bytes(data), flags, n)
+    if type(data) is not bytes:
+        data = _as_bytes(data)
+    kind, flags, n = _header(data)
+    if kind != KIND_REMOTE:
+        raise WireError(f"kinematic kind {kind}, expected {KIND_REMOTE} (remote)")
+    return _decode_remote(data, flags, n)
 
 
 def decode_kinematic(data: BytesLike) -> KinematicSample:
     """Decode an operator or remote sample, whichever ``data`` holds. Raises WireError."""
-    kind, flags, n = _header(data, None)
+    if type(data) is not bytes:
+        data = _as_bytes(data)
+    kind, flags, n = _header(data)
     if kind == KIND_OPERATOR:
-        return _decode_operator(bytes(data), flags, n)
+        return _decode_operator(data, flags, n)
     if kind == KIND_REMOTE:
-        return _decode_remote(bytes(data), flags, n)
+        return _decode_remote(data, flags, n)
     raise WireError(f"kinematic kind {kind}: unknown")
