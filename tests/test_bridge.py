@@ -9,7 +9,9 @@ from shared.errors import WireError
 
 
 def test_roundtrip_and_sizes() -> None:
-    s = b.BridgeState(7, 123, (0.1, -0.2, 0.3), (0.0, 0.0, 0.0, 1.0), (0.01, 0.0, -0.5), buttons=5, engaged=True)
+    s = b.BridgeState(
+        7, 123, (0.1, -0.2, 0.3), (0.0, 0.0, 0.0, 1.0), (0.01, 0.0, -0.5), buttons=5, engaged=True
+    )
     data = b.encode_state(s)
     assert len(data) == 56
     got = b.decode_state(data)

@@ -33,7 +33,10 @@ def test_scripted_device_follows_the_pattern_in_the_moving_board_frame() -> None
     for k in range(3000):
         t = k * MS
         y = 0.05 * math.sin(2 * math.pi * t / 4e9)  # the board slides and tilts
-        board[0] = ((0.35, y, 0.05), quat_from_axis_angle((1.0, 0.0, 0.0), math.radians(5) * math.sin(t / 1e9)))
+        board[0] = (
+            (0.35, y, 0.05),
+            quat_from_axis_angle((1.0, 0.0, 0.0), math.radians(5) * math.sin(t / 1e9)),
+        )
         s = dev.read(t)
         local = inverse_transform_point(board[0], s.position_m)
         want = pattern.sample(dev.path_time_s(t))
@@ -91,7 +94,9 @@ def test_record_then_replay_reproduces_the_session(tmp_path: Path) -> None:
     replay2 = ReplayDevice.load(f)
     replay2.read(0)
     mid = replay2.read(1 * MS)  # between two recorded rows: interpolated
-    halfway = [0.5 * (a + b) for a, b in zip(originals[0].position_m, originals[1].position_m, strict=True)]
+    halfway = [
+        0.5 * (a + b) for a, b in zip(originals[0].position_m, originals[1].position_m, strict=True)
+    ]
     assert mid.position_m == pytest.approx(halfway, abs=1e-12)
     bad = tmp_path / "bad.csv"
     bad.write_text("t,x\n")
@@ -121,7 +126,10 @@ def test_bridge_device_with_the_example_driver_over_memory_transport() -> None:
     assert driver.forces[-1].force_n == pytest.approx((0.0, 0.0, 1.5))
     assert driver.forces[-1].echo_seq == 48
     # a malformed state is counted and dropped; a silent driver makes the device disengage
-    net.node("x").publisher(keys.device_state, __import__("shared.transport", fromlist=["DataClass"]).DataClass.KINEMATIC).put(b"junk")
+    net.node("x").publisher(
+        keys.device_state,
+        __import__("shared.transport", fromlist=["DataClass"]).DataClass.KINEMATIC,
+    ).put(b"junk")
     net.deliver_due(51 * MS)
     assert dev.read(51 * MS).engaged and dev.malformed == 1
     assert not dev.read(200 * MS).engaged and dev.stale

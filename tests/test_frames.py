@@ -28,6 +28,8 @@ def test_angles_slerp_and_rotation_vector() -> None:
     assert f.quat_angle(a, b) == pytest.approx(0.5)
     assert f.quat_angle(a, f.slerp(a, b, 0.5)) == pytest.approx(0.25)
     assert f.rotation_vector(a, b) == pytest.approx((0.0, 0.0, 0.5))
-    assert f.quat_angle(f.integrate_rotation(a, (0.0, 0.0, 1.0), 0.5), b) == pytest.approx(0.0, abs=1e-7)
+    assert f.quat_angle(f.integrate_rotation(a, (0.0, 0.0, 1.0), 0.5), b) == pytest.approx(
+        0.0, abs=1e-7
+    )
     assert f.compose(f.IDENTITY_POSE, ((1.0, 2.0, 3.0), b))[0] == (1.0, 2.0, 3.0)
     assert math.isclose(sum(c * c for c in f.slerp(a, b, 0.3)), 1.0)

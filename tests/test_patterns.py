@@ -40,7 +40,11 @@ def test_pattern_draws_at_the_drawing_speed_pressed_and_lifts_between_strokes() 
     # every pen-down point lies on the nominal strokes
     assert max(pat.distance_m(p.x_m, p.y_m) for p in pts if p.pen_down) < 1e-6
     # pen-up travel between the square and the circle happens at the lift height
-    travel = [p for p in pts if not p.pen_down and p.z_m == pytest.approx(0.01) and pat.distance_m(p.x_m, p.y_m) > 0.005]
+    travel = [
+        p
+        for p in pts
+        if not p.pen_down and p.z_m == pytest.approx(0.01) and pat.distance_m(p.x_m, p.y_m) > 0.005
+    ]
     assert travel, "no pen-up travel move between the strokes"
     drawn = sum(math.dist((a.x_m, a.y_m), (b.x_m, b.y_m)) for a, b in down)
     assert drawn == pytest.approx(pat.drawn_length_m, rel=0.01)
