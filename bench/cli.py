@@ -12,7 +12,7 @@ import typer
 
 from shared.errors import TeleopError
 
-SUITES: tuple[str, ...] = ("report", "transport", "netem")
+SUITES: tuple[str, ...] = ("report", "transport", "netem", "monitor")
 
 app = typer.Typer(
     name="teleop-bench",

@@ -211,11 +211,18 @@ class Kinematics(Protocol):
 
 
 class _BodyLike(Protocol):
-    name: str
-    link: int
-    obj: fcl.CollisionObject
-    center: Vec
-    radius_m: float
+    """A robot collision body (remote_daemon.arm.CollisionBody)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def link(self) -> int: ...
+    @property
+    def obj(self) -> fcl.CollisionObject: ...
+    @property
+    def center(self) -> Vec: ...
+    @property
+    def radius_m(self) -> float: ...
 
 
 @dataclass
@@ -616,8 +623,13 @@ class StateMonitor:
         cfg = self.config
         if det >= cfg.th_det or not np.any(twist != 0.0):
             return None
-        after = self._det_after(q, jpinv, twist, dt_s)
-        if after >= det:
+        qdot = jpinv @ twist
+        norm = float(np.linalg.norm(qdot))
+        if norm == 0.0:
+            return None
+        # direction test with a small probe step (the full step can jump across a narrow dip)
+        probe = self.arm.abs_det(q + qdot * (min(norm * dt_s, 1e-4) / norm))
+        if probe >= det and self._det_after(q, jpinv, twist, dt_s) >= det:
             return None  # moving away from the singularity is never slowed
         speed = self._speed(twist)
         allowed = sigmoid_speed(speed, det, cfg.th_det, cfg.v_min_m_s)
