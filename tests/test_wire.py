@@ -306,6 +306,19 @@ def test_quaternion_angle_error_below_a_hundredth_of_a_degree() -> None:
     assert worst <= 0.01
 
 
+def test_quaternion_angle_error_near_ties() -> None:
+    """The worst case of smallest-three is all four components equal in magnitude."""
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for _ in range(5000):
+        base = np.array([0.5, 0.5, 0.5, 0.5]) * rng.choice([-1.0, 1.0], 4)
+        q = base + rng.normal(scale=3e-5, size=4)
+        q /= np.linalg.norm(q)
+        d = decode_operator(encode(op_sample(0, ee_orientation_xyzw=tuple(float(c) for c in q))))
+        worst = max(worst, angle_deg(tuple(q), d.ee_orientation_xyzw))
+    assert worst <= 0.01
+
+
 def test_quaternion_sign_is_canonical_and_zero_is_exact() -> None:
     d = decode_operator(encode(op_sample(0, ee_orientation_xyzw=(0.0, 0.0, 0.0, -1.0))))
     assert d.ee_orientation_xyzw == (0.0, 0.0, 0.0, 1.0)
@@ -353,6 +366,17 @@ def test_encoded_size_rejects_bad_arguments() -> None:
 
 
 # ---------------------------------------------------------------------------- kinematic: semantics
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_each_axis_saturates(axis: int, sign: float) -> None:
+    v = [0.5, -0.5, 0.25]
+    v[axis] = sign * 1e6
+    d = decode_operator(encode(op_sample(0, predicted_force_n=tuple(v))))
+    expected = [0.5, -0.5, 0.25]
+    expected[axis] = sign * 32.767
+    assert d.predicted_force_n == pytest.approx(tuple(expected))
 
 
 def test_saturation_of_velocity_force_torque_and_hold() -> None:
@@ -779,6 +803,13 @@ def test_model_chunk_from_any_chunk_like_object() -> None:
         encode_message(Chunk(4, 9, 1, 3, 30, 5))  # type: ignore[arg-type]
 
 
+def test_model_chunk_from_the_priority_queue_chunk() -> None:
+    from shared.priority import Chunk
+
+    c = Chunk(object_id=4, version=9, index=0, count=1, total_bytes=3, data=b"abc")
+    assert decode_message(encode_message(c)) == ModelChunk(4, 9, 0, 1, 3, b"abc")
+
+
 def test_chunks_reassemble_a_large_message() -> None:
     rng = np.random.default_rng(0)
     mesh = TriangleMesh.from_arrays(
@@ -890,6 +921,16 @@ def test_encode_message_rejects_invalid_messages(msg: Any) -> None:
         encode_message(msg)
     with pytest.raises(WireError):
         wire.check_message(msg)
+
+
+def test_every_message_spec_names_its_fields_in_order() -> None:
+    from dataclasses import fields
+
+    from shared.wire import messages as m
+
+    for cls, spec in m._SPECS.items():
+        assert tuple(name for name, _ in spec) == tuple(f.name for f in fields(cls))
+    assert len({cls.TAG for cls in m._SPECS}) == len(m._SPECS)  # type: ignore[attr-defined]
 
 
 def test_encode_message_rejects_non_messages() -> None:

@@ -740,11 +740,6 @@ _SPECS: dict[type, tuple[tuple[str, tuple[_Conv, _Conv]], ...]] = {
 _BY_TAG: dict[int, type] = {cls.TAG: cls for cls in _SPECS}  # type: ignore[attr-defined]
 _CHUNK_FIELDS = tuple(f.name for f in fields(ModelChunk))
 
-# every spec names every dataclass field, in order
-for _cls, _spec in _SPECS.items():
-    if tuple(name for name, _ in _spec) != tuple(f.name for f in fields(_cls)):
-        raise RuntimeError(f"wire spec of {_cls.__name__} does not match its fields")
-
 
 def _to_wire(msg: Any) -> list[Any]:
     cls = type(msg)
