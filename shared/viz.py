@@ -71,6 +71,18 @@ def _dist2(a: Vec3, b: Vec3) -> float:
     return (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
 
 
+def object_color(domain: str, object_id: int) -> tuple[int, int, int, int]:
+    """The domain's colour, alternately lightened by object id (board vs table)."""
+    r, g, b, a = _COLORS.get(domain, (200, 200, 200, 255))
+    mix = (0.0, 0.55, 0.3)[object_id % 3]
+    return (
+        int(r + (255 - r) * mix),
+        int(g + (255 - g) * mix),
+        int(b + (255 - b) * mix),
+        a,
+    )
+
+
 def recording_id(session: str) -> str:
     """The recording id shared by both daemons of ``session`` (a UUID5 of the session)."""
     return str(uuid.uuid5(_NAMESPACE, f"teleop/{check_session(session)}"))
@@ -153,13 +165,21 @@ class VizSink:
             return
         self._slots[(_POSE, f"{domain}/objects/{object_id}")] = (now_ns, name, pos, quat)
 
-    def object_geometry(self, domain: str, object_id: int, geometry: Any, now_ns: int) -> None:
+    def object_geometry(
+        self,
+        domain: str,
+        object_id: int,
+        geometry: Any,
+        now_ns: int,
+        rgba: tuple[int, int, int, int] | None = None,
+    ) -> None:
         """The shape of an object, in its own frame: a ``shared.wire`` Primitive/TriangleMesh
         (or anything with the same fields, see :func:`geometry_archetype`). Never dropped
         unless the queue is full (counted in ``dropped``)."""
         if not self.enabled:
             return
-        self._put(("geometry", now_ns, f"{domain}/objects/{object_id}/geometry", domain, geometry))
+        color = rgba or object_color(domain, object_id)
+        self._put(("geometry", now_ns, f"{domain}/objects/{object_id}/geometry", color, geometry))
 
     def remove_object(self, domain: str, object_id: int, now_ns: int) -> None:
         if not self.enabled:
@@ -334,8 +354,8 @@ class VizSink:
         kind, now_ns, path = item[0], item[1], item[2]
         self._time(now_ns)
         if kind == "geometry":
-            domain, geometry = item[3], item[4]
-            archetype = geometry_archetype(geometry, _COLORS.get(domain, (200, 200, 200, 255)))
+            color, geometry = item[3], item[4]
+            archetype = geometry_archetype(geometry, color)
             self._rec.log(path, archetype)
         elif kind == "clear":
             self._rec.log(path, rr.Clear(recursive=True))
@@ -363,10 +383,10 @@ class VizSink:
         self._time(now_ns)
         color = _INK_COLORS.get(key[0], (0, 0, 0, 255))
         if len(points) == 1:
-            self._rec.log(self._ink_path(key), rr.Points3D(points, radii=0.002, colors=[color]))
+            self._rec.log(self._ink_path(key), rr.Points3D(points, radii=0.0025, colors=[color]))
         else:
             self._rec.log(
-                self._ink_path(key), rr.LineStrips3D([points], radii=0.002, colors=[color])
+                self._ink_path(key), rr.LineStrips3D([points], radii=0.0025, colors=[color])
             )
         self.logged += 1
 
