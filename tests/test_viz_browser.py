@@ -24,6 +24,7 @@ import sys
 import tempfile
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 from pathlib import Path
 from typing import Any
@@ -217,7 +218,7 @@ def test_web_viewer_shows_both_domains(tmp_path: Path) -> None:
     browser: Chromium | None = None
     try:
         _wait_http(f"http://127.0.0.1:{web_port}/", 30)
-        proxy = urllib.request.quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
+        proxy = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc_port}/proxy", safe="")
         browser = Chromium(["--use-angle=swiftshader", "--enable-unsafe-swiftshader"])
         target = browser.call("Target.createTarget", {"url": "about:blank"})["targetId"]
         session = browser.call("Target.attachToTarget", {"targetId": target, "flatten": True})[
