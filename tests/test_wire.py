@@ -63,10 +63,10 @@ u16 = st.integers(0, 0xFFFF)
 u32 = st.integers(0, 0xFFFFFFFF)
 u64 = st.integers(0, 2**64 - 1)
 seqs = st.integers(0, SEQ_MAX)
-positions = st.tuples(*[st.floats(-POSITION_LIMIT_M, POSITION_LIMIT_M)] * 3)
-velocities = st.tuples(*[st.floats(-3.2767, 3.2767)] * 3)
-forces = st.tuples(*[st.floats(-32.767, 32.767)] * 3)
-torques = st.tuples(*[st.floats(-3.2767, 3.2767)] * 3)
+positions = st.tuples(*[st.floats(wire.POSITION_MIN_M, POSITION_LIMIT_M)] * 3)
+velocities = st.tuples(*[st.floats(-3.2768, 3.2767)] * 3)
+forces = st.tuples(*[st.floats(-32.768, 32.767)] * 3)
+torques = st.tuples(*[st.floats(-3.2768, 3.2767)] * 3)
 
 
 @st.composite
@@ -375,29 +375,34 @@ def test_each_axis_saturates(axis: int, sign: float) -> None:
     v[axis] = sign * 1e6
     d = decode_operator(encode(op_sample(0, predicted_force_n=tuple(v))))
     expected = [0.5, -0.5, 0.25]
-    expected[axis] = sign * 32.767
+    expected[axis] = 32.767 if sign > 0 else -32.768
     assert d.predicted_force_n == pytest.approx(tuple(expected))
 
 
 def test_saturation_of_velocity_force_torque_and_hold() -> None:
     s = op_sample(0, ee_velocity_m_s=(10.0, -10.0, 0.0), predicted_force_n=(100.0, -100.0, 1.0))
     d = decode_operator(encode(s))
-    assert d.ee_velocity_m_s == pytest.approx((3.2767, -3.2767, 0.0))
-    assert d.predicted_force_n == pytest.approx((32.767, -32.767, 1.0))
+    assert d.ee_velocity_m_s == pytest.approx((3.2767, -3.2768, 0.0))
+    assert d.predicted_force_n == pytest.approx((32.767, -32.768, 1.0))
     r = rm_sample(0, tool_torque_nm=(9.0, -9.0, 0.0), echo_hold_us=10**9)
     dr = decode_remote(encode(r))
-    assert dr.tool_torque_nm == pytest.approx((3.2767, -3.2767, 0.0))
+    assert dr.tool_torque_nm == pytest.approx((3.2767, -3.2768, 0.0))
     assert dr.echo_hold_us == 0xFFFF
 
 
 def test_position_limits_and_resolution() -> None:
-    edge = (POSITION_LIMIT_M, -POSITION_LIMIT_M, 0.0)
+    edge = (POSITION_LIMIT_M, wire.POSITION_MIN_M, -POSITION_LIMIT_M)
     d = decode_operator(encode(op_sample(0, ee_position_m=edge)))
     assert d.ee_position_m == pytest.approx(edge, abs=1e-9)
     tiny = (POSITION_RESOLUTION_M, -POSITION_RESOLUTION_M, 2 * POSITION_RESOLUTION_M)
     d = decode_operator(encode(op_sample(0, ee_position_m=tiny)))
     assert d.ee_position_m == pytest.approx(tiny, abs=1e-12)
-    for bad in [(42.0, 0.0, 0.0), (0.0, -42.0, 0.0), (0.0, 0.0, POSITION_LIMIT_M + 1e-5)]:
+    for bad in [
+        (42.0, 0.0, 0.0),
+        (0.0, -42.0, 0.0),
+        (0.0, 0.0, POSITION_LIMIT_M + 3e-6),
+        (0.0, 0.0, wire.POSITION_MIN_M - 3e-6),
+    ]:
         with pytest.raises(WireError, match="outside"):
             encode(op_sample(0, ee_position_m=bad))
 

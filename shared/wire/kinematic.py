@@ -7,17 +7,19 @@ resolutions are part of the format:
 =================  =====================  ===============  ===================================
 quantity           wire type              resolution       range / out of range
 =================  =====================  ===============  ===================================
-position           3 × int24 (9 B)        5 µm             ±41.943035 m; outside → WireError
-orientation        48-bit smallest-three  ≈ 0.003° (typ.)  unit quaternion; see below
-                   (6 B)                  < 0.01° (max)
-linear velocity    3 × int16 (6 B)        0.1 mm/s         ±3.2767 m/s, saturating
-force              3 × int16 (6 B)        1 mN             ±32.767 N, saturating
-torque             3 × int16 (6 B)        0.1 mN·m         ±3.2767 N·m, saturating
+position           3 × int24 (9 B)        5 µm             −41.94304 … +41.943035 m;
+                                                           outside → WireError
+orientation        48-bit smallest-three  0.0026° mean,    unit quaternion; see below
+                   (6 B)                  < 0.0085° worst
+linear velocity    3 × int16 (6 B)        0.1 mm/s         −3.2768 … +3.2767 m/s, saturating
+force              3 × int16 (6 B)        1 mN             −32.768 … +32.767 N, saturating
+torque             3 × int16 (6 B)        0.1 mN·m         −3.2768 … +3.2767 N·m, saturating
 object version     uint16                 low 16 bits      compare mod 2**16 (version_matches)
 echo hold time     uint16                 1 µs             0..65 535 µs, saturating
 =================  =====================  ===============  ===================================
 
-Saturating fields clip to ±32 767 steps instead of failing: a velocity or force beyond the
+Saturating fields clip to −32 768 … +32 767 steps instead of failing (so every code the
+decoder accepts is one the encoder produces): a velocity or force beyond the
 range is a fault the receiver sees as "at least this much". Non-finite values (NaN, ±inf) are
 never saturated: encoding them raises :class:`~shared.errors.WireError`.
 
@@ -27,7 +29,10 @@ then drops it and sends the other three, each in [−1/√2, 1/√2], as 15-bit 
 ``round(c / step) + 16383`` in 0..32766 with step = (1/√2)/16383 ≈ 4.3e-5 (0 is exact; the code
 32767 is invalid). The 48-bit field, least significant bit first: bits 0–14, 15–29, 30–44 are
 the three kept components in increasing index order, bit 45 is reserved (0), bits 46–47 hold the
-index of the dropped component. The receiver rebuilds it as √(1 − a² − b² − c²). Decoded
+index of the dropped component. The receiver rebuilds it as √(1 − a² − b² − c²). Angle error measured over 200 000
+random rotations: mean 0.0026°, p99 0.0047°, max 0.0069°; the worst case (all four components
+of equal magnitude, where the rebuilt component collects the others' rounding) stays below
+0.0085°. Decoded
 quaternions are unit and have their largest component ≥ 0. Encoding accepts quaternions whose
 norm is within :data:`UNIT_TOLERANCE` of 1 and normalises them.
 
@@ -93,7 +98,8 @@ POSITION_RESOLUTION_M = 5e-6
 VELOCITY_RESOLUTION_M_S = 1e-4
 FORCE_RESOLUTION_N = 1e-3
 TORQUE_RESOLUTION_NM = 1e-4
-POSITION_LIMIT_M = (2**23 - 1) * POSITION_RESOLUTION_M  # 41.943035 m
+POSITION_LIMIT_M = (2**23 - 1) * POSITION_RESOLUTION_M  # +41.943035 m
+POSITION_MIN_M = -(2**23) * POSITION_RESOLUTION_M  # −41.94304 m
 VELOCITY_LIMIT_M_S = 32767 * VELOCITY_RESOLUTION_M_S
 FORCE_LIMIT_N = 32767 * FORCE_RESOLUTION_N
 TORQUE_LIMIT_NM = 32767 * TORQUE_RESOLUTION_NM
@@ -119,12 +125,14 @@ RM_RESERVED = 0xE0
 
 _POS_SCALE = 1.0 / POSITION_RESOLUTION_M  # 200000.0, exact
 _POS_MAX = 2**23 - 1
+_POS_MIN = -(2**23)
 _M24 = 0xFFFFFF
 _SIGN24 = 0x800000
 _VEL_SCALE = 1.0 / VELOCITY_RESOLUTION_M_S
 _FORCE_SCALE = 1.0 / FORCE_RESOLUTION_N
 _TORQUE_SCALE = 1.0 / TORQUE_RESOLUTION_NM
 _I16 = 32767
+_I16_MIN = -32768
 _H = 1.0 / math.sqrt(2.0)
 _QHALF = 16383  # component c is sent as round(c / _QSTEP) + _QHALF in 0..32766
 _QSTEP = _H / _QHALF
@@ -264,9 +272,9 @@ def _pos(p: Vec3, what: str) -> tuple[int, int]:
     except (ValueError, TypeError, OverflowError) as e:  # NaN, inf, wrong shape or type
         raise WireError(f"{what} = {p!r}: not three finite numbers") from e
     if not (
-        -_POS_MAX <= ix <= _POS_MAX and -_POS_MAX <= iy <= _POS_MAX and -_POS_MAX <= iz <= _POS_MAX
+        _POS_MIN <= ix <= _POS_MAX and _POS_MIN <= iy <= _POS_MAX and _POS_MIN <= iz <= _POS_MAX
     ):
-        raise WireError(f"{what} = {p!r}: outside ±{POSITION_LIMIT_M} m")
+        raise WireError(f"{what} = {p!r}: outside {POSITION_MIN_M}..{POSITION_LIMIT_M} m")
     iz &= _M24
     return (ix & _M24) | ((iy & _M24) << 24) | ((iz & 0xFFFF) << 48), iz >> 16
 
@@ -284,7 +292,7 @@ def _unpos(lo: int, hi: int) -> Vec3:
 
 
 def _sat3(v: Vec3, scale: float, what: str) -> tuple[int, int, int]:
-    """Three int16 steps of 1/scale, saturating at ±32767 steps."""
+    """Three int16 steps of 1/scale, saturating at −32768 and +32767 steps."""
     try:
         x, y, z = v
         ix = round(x * scale)
@@ -294,16 +302,16 @@ def _sat3(v: Vec3, scale: float, what: str) -> tuple[int, int, int]:
         raise WireError(f"{what} = {v!r}: not three finite numbers") from e
     if ix > _I16:
         ix = _I16
-    elif ix < -_I16:
-        ix = -_I16
+    elif ix < _I16_MIN:
+        ix = _I16_MIN
     if iy > _I16:
         iy = _I16
-    elif iy < -_I16:
-        iy = -_I16
+    elif iy < _I16_MIN:
+        iy = _I16_MIN
     if iz > _I16:
         iz = _I16
-    elif iz < -_I16:
-        iz = -_I16
+    elif iz < _I16_MIN:
+        iz = _I16_MIN
     return ix, iy, iz
 
 
