@@ -12,7 +12,7 @@ import typer
 
 from shared.errors import TeleopError
 
-SUITES: tuple[str, ...] = ("report", "transport", "netem", "monitor")
+SUITES: tuple[str, ...] = ("report", "transport", "netem", "monitor", "rerun", "operator")
 
 app = typer.Typer(
     name="teleop-bench",

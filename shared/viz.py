@@ -19,7 +19,9 @@ Entity layout (``<d>`` is the domain, ``operator`` or ``remote``)::
 
 Threading. The hot-path methods (:meth:`VizSink.object_pose`, :meth:`VizSink.point`, …) only
 build a small tuple and store it in a latest-value slot (a dict assignment, atomic under the
-GIL) or append it to a bounded deque; they never call Rerun. A background thread wakes at
+GIL) or append it to a bounded deque; they never call Rerun. The thread releases the GIL after
+every logged item (``time.sleep(0)``), so the 1 kHz thread never waits for a whole pass (by
+default CPython lets a busy thread keep the GIL for 5 ms). A background thread wakes at
 ``pose_rate_hz``, logs the slots that changed since its last pass (scalars at most at
 ``scalar_rate_hz``) and the queued events. With ``mode = "none"`` every method returns at its
 first line and no thread, recording or Rerun import happens.
@@ -285,6 +287,7 @@ class VizSink:
                 continue
             last_logged[key] = value
             self._log_slot(key[0], key[1], value)
+            time.sleep(0)  # hand the GIL back between items: the 1 kHz thread waits for it
         dirty_ink: set[tuple[str, int | None]] = set()
         latest_ink_ns: dict[tuple[str, int | None], int] = {}
         while True:
@@ -315,8 +318,10 @@ class VizSink:
                 dirty_ink.discard(ink_key)
             else:
                 self._log_queued(item)
+                time.sleep(0)
         for ink_key in dirty_ink:
             self._log_ink(ink_key, latest_ink_ns[ink_key])
+            time.sleep(0)
 
     def _time(self, now_ns: int) -> None:
         self._rec.set_time(TIMELINE, timestamp=(now_ns + self._wall_offset_ns) * 1e-9)
