@@ -53,7 +53,7 @@ class FakeRemote:
     def start(self, epoch: int) -> None:
         self._ctl.put(encode_message(SessionStart(self.keys.session, ROLE_REMOTE, epoch)))
 
-    def update(self, msg, *, lose: bool = False) -> None:  # noqa: ANN001 - any model message
+    def update(self, msg, *, lose: bool = False) -> None:
         """Apply a model message to the scene and publish it (unless ``lose``: a lost update)."""
         if isinstance(msg, ObjectAdded):
             self.objects[msg.object_id] = msg
@@ -69,7 +69,7 @@ class FakeRemote:
         if not lose:
             self._model.put(encode_message(msg))
 
-    def move(self, object_id: int, position_m) -> None:  # noqa: ANN001
+    def move(self, object_id: int, position_m) -> None:
         self.objects[object_id] = replace(self.objects[object_id], position_m=position_m)
 
     def tick(self, now_ns: int) -> None:

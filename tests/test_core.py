@@ -12,7 +12,7 @@ from shared.errors import ConfigError
 from shared.keys import Keys
 from shared.transport import DataClass, MemoryNetwork
 from shared.wire.kinematic import decode_operator
-from shared.wire.messages import GeometryUpdate, ImpedanceUpdate, Impedance, Primitive
+from shared.wire.messages import GeometryUpdate, Impedance, ImpedanceUpdate, Primitive
 from tests.fake_remote import FakeRemote
 from tests.twin_fakes import ball, board
 
@@ -126,9 +126,9 @@ def test_malformed_and_foreign_messages_are_counted_and_dropped() -> None:
 
 
 def test_bad_config_names_the_field() -> None:
-    with pytest.raises(ConfigError, match="rendering.stiffness_n_m"):
+    with pytest.raises(ConfigError, match=r"rendering\.stiffness_n_m"):
         validate(OperatorConfig, {"rendering": {"stiffness_n_m": -5}})
     with pytest.raises(ConfigError, match="session"):
         validate(OperatorConfig, {"session": "a/b"})
-    with pytest.raises(ConfigError, match="updater.strategy"):
+    with pytest.raises(ConfigError, match=r"updater\.strategy"):
         validate(OperatorConfig, {"updater": {"strategy": "teleport"}})

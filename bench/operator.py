@@ -1,0 +1,128 @@
+"""``teleop-bench operator``: the operator daemon as a process against a remote on the same
+machine — the in-daemon loop A (device sample in → force out) p50/p99 and the 1 kHz loop
+period (spec 08 "loops" names: operator_rate_hz, operator_period_p99_ms,
+operator_period_p999_ms, loop_a_p50_ms, loop_a_p99_ms).
+
+The remote is ``teleop-remote run`` once the remote daemon's CLI exists; until then (and with
+``--standin``) the stand-in of :mod:`bench.standin_remote` (serves the snapshot, answers clock
+probes, publishes remote kinematics at 1 kHz). Targets: rate ≥ 999 Hz, period p99 ≤ 1.5 ms,
+p99.9 ≤ 3 ms.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from bench.results import make_result, print_metrics, write_json
+from shared.testing import loopback_endpoints
+
+
+def measure(
+    duration_s: float, session: str = "bench-operator"
+) -> tuple[dict[str, float], dict[str, object]]:
+    endpoints = loopback_endpoints()
+    listen = [a for e in endpoints for a in ("--listen", e)]
+    connect = [a for e in endpoints for a in ("--connect", e)]
+    with tempfile.TemporaryDirectory() as tmp:
+        stats_path = Path(tmp) / "stats.json"
+        remote = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "bench.standin_remote",
+                *listen,
+                "--session",
+                session,
+                "--duration-s",
+                str(duration_s + 15),
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert remote.stdout is not None
+            line = remote.stdout.readline()
+            if "ready" not in line:
+                raise RuntimeError(f"stand-in remote did not start: {line!r}")
+            op = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "operator_daemon.cli",
+                    "run",
+                    *connect,
+                    "--session",
+                    session,
+                    "--duration-s",
+                    str(duration_s),
+                    "--stats-json",
+                    str(stats_path),
+                ],
+                capture_output=True,
+                text=True,
+                timeout=duration_s + 60,
+            )
+            if op.returncode != 0:
+                raise RuntimeError(f"teleop-operator failed ({op.returncode}): {op.stderr[-2000:]}")
+            stats = json.loads(stats_path.read_text())
+        finally:
+            remote.terminate()
+            remote.wait(timeout=10)
+    period = stats.get("period", {})
+    metrics = {
+        "operator_rate_hz": period.get("rate_hz") or float("nan"),
+        "operator_period_p50_ms": period.get("period_p50_ms") or float("nan"),
+        "operator_period_p99_ms": period.get("period_p99_ms") or float("nan"),
+        "operator_period_p999_ms": period.get("period_p999_ms") or float("nan"),
+        "operator_period_max_ms": period.get("period_max_ms") or float("nan"),
+        "operator_step_p99_us": period.get("step_p99_us") or float("nan"),
+        "operator_missed": float(period.get("missed") or 0),
+        "loop_a_p50_ms": stats["loop_a"]["loop_a_p50_ms"] or float("nan"),
+        "loop_a_p99_ms": stats["loop_a"]["loop_a_p99_ms"] or float("nan"),
+        "rtt_echo_p50_ms": stats["rtt_echo_ms"]["p50"] or float("nan"),
+        "clock_probe_rtt_ms": stats["clock"]["probe_rtt_ms"],
+        "alarms": float(stats["counters"]["alarms"]),
+        "ink_points": float(stats["ink_points"]),
+    }
+    return metrics, stats
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("operator")
+    def operator_cmd(
+        quick: Annotated[bool, typer.Option("--quick", help="10 s instead of 60 s.")] = False,
+        duration_s: Annotated[
+            float | None, typer.Option("--duration-s", help="Override the duration.")
+        ] = None,
+        json_path: Annotated[
+            Path | None, typer.Option("--json", help="Write spec-08 JSON here.")
+        ] = None,
+    ) -> None:
+        """Operator daemon loop period and in-daemon loop A against a remote process."""
+        started = time.time()
+        dur = duration_s or (10.0 if quick else 60.0)
+        metrics, _stats = measure(dur)
+        result = make_result(
+            "loops",
+            quick=quick,
+            params={"duration_s": dur, "remote": "standin", "suite_variant": "operator-only"},
+            metrics=metrics,
+        )
+        print_metrics(result)
+        ok = (
+            metrics["operator_rate_hz"] >= 999
+            and metrics["operator_period_p99_ms"] <= 1.5
+            and metrics["operator_period_p999_ms"] <= 3.0
+        )
+        print(
+            f"targets (rate ≥ 999 Hz, p99 ≤ 1.5 ms, p99.9 ≤ 3 ms): {'met' if ok else 'NOT met'} ({time.time() - started:.0f} s)"
+        )
+        write_json(result, json_path)
