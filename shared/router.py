@@ -1,0 +1,93 @@
+"""``teleop-router``: a Zenoh router for multi-host and multi-session deployments.
+
+No ``zenohd`` package is installable from PyPI or Debian, and zenoh-python opens a session in
+router mode just as well: this is that session, listening on the given endpoints, and nothing
+else. Daemons then run in client (or peer) mode with ``--connect tcp/<router>:<port>``. Several
+sessions share one router without crosstalk because every key lives under
+``teleop/<session>/`` (:mod:`shared.keys`).
+
+    teleop-router --listen tcp/0.0.0.0:7447 --listen udp/0.0.0.0:7447
+
+It runs until SIGINT/SIGTERM (or ``--duration-s``), then closes the session. ``--ready-file``
+is written once listening (for scripts and tests).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import signal
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from shared.cli import ListenOpt, ZenohConfigOpt
+from shared.config import ZenohConfig, validate
+from shared.errors import ConfigError, TeleopError
+from shared.zenoh_transport import ZenohTransport
+
+
+def router_config(
+    listen: list[str] | tuple[str, ...],
+    connect: list[str] | tuple[str, ...] = (),
+    config_file: Path | None = None,
+) -> ZenohConfig:
+    """The router's Zenoh settings (router mode, scouting off)."""
+    if not listen:
+        raise ConfigError("listen = []: a router needs at least one --listen endpoint")
+    return validate(
+        ZenohConfig,
+        {
+            "mode": "router",
+            "listen": tuple(listen),
+            "connect": tuple(connect),
+            "config_file": config_file,
+        },
+    )
+
+
+async def run(
+    cfg: ZenohConfig, duration_s: float | None = None, ready_file: Path | None = None
+) -> None:
+    """Open the router session and keep it until a signal or ``duration_s``."""
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    try:
+        with ZenohTransport(cfg):
+            if ready_file is not None:
+                ready_file.write_text(json.dumps({"listen": list(cfg.listen)}) + "\n")
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), timeout=duration_s)
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+
+
+app = typer.Typer(name="teleop-router", add_completion=False, help=__doc__.split("\n\n")[0])
+
+
+@app.command()
+def serve(
+    listen: ListenOpt = None,
+    connect: Annotated[
+        list[str] | None, typer.Option("--connect", help="another router to join (repeatable)")
+    ] = None,
+    zenoh_config: ZenohConfigOpt = None,
+    duration_s: Annotated[float | None, typer.Option(help="stop after this long")] = None,
+    ready_file: Annotated[Path | None, typer.Option(help="written once listening")] = None,
+) -> None:
+    """Run a Zenoh router on the --listen endpoints until Ctrl-C / SIGTERM."""
+    cfg = router_config(listen or (), connect or (), zenoh_config)
+    asyncio.run(run(cfg, duration_s, ready_file))
+
+
+def main() -> None:
+    try:
+        app()
+    except TeleopError as err:
+        typer.echo(f"{type(err).__name__}: {err}", err=True)
+        raise SystemExit(1) from None
