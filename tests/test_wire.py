@@ -860,6 +860,7 @@ GOOD_MESH = TriangleMesh.from_arrays(np.eye(3), [[0, 1, 2]])
         added(position_m=(0.0, 0.0)),
         added(position_m="abc"),
         added(orientation_xyzw=(0.0, 0.0, 0.0, 0.5)),
+        added(orientation_xyzw=(0.0, 0.0, 0.0, 1.002)),
         added(orientation_xyzw=(0.0, 0.0, 0.0, NAN)),
         added(static=1),
         added(motion={"law": NAN}),
@@ -955,6 +956,11 @@ def test_encode_message_accepts_numpy_scalars_and_int_floats() -> None:
     assert isinstance(got, ObjectAdded)
     assert got.object_id == 3 and type(got.object_id) is int
     assert got.position_m == (0.5, 1.0, 2.0) and all(type(c) is float for c in got.position_m)
+
+
+def test_hand_written_quaternion_is_accepted_as_given() -> None:
+    msg = added(orientation_xyzw=(0.0, 0.0, 0.7071, 0.7071))
+    assert decode_message(encode_message(msg)) == msg
 
 
 def test_motion_tuples_come_back_as_lists() -> None:

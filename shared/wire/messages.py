@@ -61,8 +61,10 @@ Quat = tuple[float, float, float, float]
 Shape = Literal["box", "sphere", "cylinder", "capsule", "plane"]
 SHAPES: tuple[str, ...] = ("box", "sphere", "cylinder", "capsule", "plane")
 
-#: Quaternions in model messages must have | |q| − 1 | ≤ this.
-UNIT_TOLERANCE = 1e-6
+#: Quaternions in model messages must have | |q| − 1 | ≤ this; they are carried as given
+#: (not normalised), so a round trip is exact. 1e-3 admits hand-written values such as
+#: (0, 0, 0.7071, 0.7071); PyBullet normalises on use.
+UNIT_TOLERANCE = 1e-3
 MAX_NAME_CHARS = 256
 MAX_TEXT_CHARS = 4096
 MAX_MOTION_DEPTH = 8
