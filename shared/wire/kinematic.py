@@ -36,7 +36,9 @@ of equal magnitude, where the rebuilt component collects the others' rounding) s
 quaternions are unit and have their largest component ≥ 0. Encoding accepts quaternions whose
 norm is within :data:`UNIT_TOLERANCE` of 1 and normalises them.
 
-Layouts (every integer little-endian; ``pose`` = position 9 B + orientation 6 B = 15 B):
+Layouts (every integer little-endian; ``pose`` = position 9 B + orientation 6 B = 15 B; a
+position is x, y, z as three consecutive two's-complement int24; the orientation is the 48-bit
+field above in 6 bytes; velocities, forces and torques are x, y, z as int16):
 
 Operator sample (kind 1), 45 + 19·n bytes::
 
@@ -75,8 +77,9 @@ sequence number, so the round trip is ``receive_ns − send_ns[echo_seq] − ech
 without any clock offset. Only what the receiver cannot derive is sent.
 
 Decoding validates the length exactly against the flags and object count, the version byte,
-the kind, reserved bits, duplicate object ids and the quaternions (dropped component must be
-the largest, within :data:`DECODE_QUAT_TOLERANCE`); it raises only WireError.
+the kind, reserved bits, sequence numbers (0xFFFFFFFF is not one), duplicate object ids and
+the quaternions (code 32767 invalid, reserved bit clear, dropped component the largest within
+:data:`DECODE_QUAT_TOLERANCE`); it raises only WireError.
 """
 
 from __future__ import annotations
