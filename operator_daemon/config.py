@@ -7,12 +7,15 @@ from pathlib import Path
 from pydantic import Field, field_validator
 
 from operator_daemon.devices import DeviceConfig
+from operator_daemon.envforce import NOTICEABLE_FORCE_N
+from operator_daemon.modes import ModesConfig
 from operator_daemon.rendering import RenderingConfig
 from operator_daemon.updater import UpdaterConfig
 from shared.config import Frozen, ZenohConfig
 from shared.errors import ConfigError
 from shared.jitter import JitterConfig
 from shared.keys import check_session
+from shared.viz import VizConfig
 
 
 class OutputsConfig(Frozen):
@@ -23,6 +26,45 @@ class OutputsConfig(Frozen):
     device_record_csv: Path | None = None
 
 
+class EnvForceSettings(Frozen):
+    """Environment-induced force (spec 03): F = F_max·exp(λ_F·d) from the device point to
+    each twin *obstacle*, along the obstacle normal, added to the rendered force within the
+    device's limit. Obstacles are the twin objects named in ``obstacle_names`` or whose name
+    starts with ``obstacle_prefix`` — never the board being drawn on. PyBullet is queried for
+    the nearest point and normal every ``query_interval_ms``; between queries the distance is
+    taken to that cached tangent plane (a few arithmetic operations per tick)."""
+
+    enabled: bool = True
+    F_max_n: float = Field(default=3.3, gt=NOTICEABLE_FORCE_N, description="force at contact")
+    d_f_m: float = Field(default=0.1, gt=0.0, le=1.0, description="0.25 N at this distance")
+    obstacle_names: tuple[str, ...] = ()
+    obstacle_prefix: str | None = Field(
+        default="obstacle", description="objects whose name starts with this are obstacles"
+    )
+    query_interval_ms: float = Field(default=10.0, gt=0.0, le=1000.0)
+
+
+class RealtimeConfig(Frozen):
+    """How the daemon shell sets up the 1 kHz thread and the interpreter (all opt-in except
+    the GC handling, which only moves start-up objects out of the collector's way)."""
+
+    gc_freeze: bool = Field(
+        default=True, description="gc.freeze() after start-up: no full-GC pass over them"
+    )
+    gc_threshold0: int | None = Field(
+        default=50_000, ge=100, description="generation-0 threshold (None: Python's 700)"
+    )
+    switch_interval_ms: float | None = Field(
+        default=0.5, gt=0.0, le=100.0, description="sys.setswitchinterval (None: 5 ms)"
+    )
+    cpu_affinity: tuple[int, ...] | None = Field(
+        default=None, description="pin the 1 kHz thread to these CPUs"
+    )
+    sched_fifo_priority: int | None = Field(
+        default=None, ge=1, le=99, description="SCHED_FIFO priority of the 1 kHz thread"
+    )
+
+
 class OperatorConfig(Frozen):
     """Everything ``teleop-operator run`` needs."""
 
@@ -31,6 +73,13 @@ class OperatorConfig(Frozen):
     device: DeviceConfig = DeviceConfig()
     rendering: RenderingConfig = RenderingConfig()
     updater: UpdaterConfig = UpdaterConfig()
+    modes: ModesConfig = ModesConfig()
+    env_force: EnvForceSettings = EnvForceSettings()
+    viz: VizConfig = VizConfig()
+    viz_interval_ms: float = Field(
+        default=20.0, gt=0.0, le=1000.0, description="how often the core hands poses to viz"
+    )
+    realtime: RealtimeConfig = RealtimeConfig()
     jitter: JitterConfig = JitterConfig(mode="adaptive", max_delay_ms=50.0)
     alarm_timeout_ms: float = Field(
         default=250.0, gt=0.0, description="remote silent this long → ALARM"

@@ -13,7 +13,29 @@ Per tick (architecture notes: the core never reads a clock, never sleeps, no asy
    force to the device (zero while in ALARM); loop A measured from device sample to force out;
 5. the operator kinematic sample, every tick, best effort: device point, predicted force and
    the ids, versions and twin poses of the touched / nearest objects;
-6. low rate, by counting ticks: clock probes, heartbeats.
+6. low rate, by counting ticks: clock probes, heartbeats, environment-force queries, the
+   Rerun view hand-off.
+
+Control modes (:mod:`operator_daemon.modes`): a :class:`ModeMapper` sits between the device
+reading and everything the core renders and publishes (direct — the MMT default, and, until a
+mode or lock is switched, the identity, costing nothing — proportional, velocity; engage /
+deadman; axis locks). Switch at run time with :meth:`OperatorCore.set_mode` /
+:meth:`OperatorCore.set_lock`; a switch re-anchors so the target does not jump.
+
+Environment force (:mod:`operator_daemon.envforce`, ``config.env_force``): near twin objects
+flagged as obstacles the device gets F_max·exp(λ_F·d) along the obstacle normal on top of the
+rendered contact force, the sum capped at the device's maximum. The published predicted force
+is the contact force only (the remote compares it with the measured one).
+
+Remote monitor status: ``Status`` messages on ``Keys.remote_status`` (codes = counts per
+monitor status-code name) are kept (:attr:`OperatorCore.remote_status`, ``stats()["monitor"]``);
+the remote samples' ``monitor_intervening`` / ``holding`` flags are followed and a start/stop
+of intervening is logged (logger ``operator_daemon.core``) and sent to the view.
+
+Rerun view: an optional :class:`shared.viz.VizSink`; every ``viz_interval_ms`` the core hands
+it the twin poses, the device/proxy points and the force arrow, scalars every 100 ms, geometry
+when the twin's bodies change, ink and pen-up as they happen, alarm/monitor events. The sink
+only stores them; its own thread logs.
 
 ALARM: no remote kinematics for ``alarm_timeout_ms`` (or none yet after start-up). The force is
 zero and the proxy reset; kinematics resuming end the alarm.
@@ -21,25 +43,33 @@ zero and the proxy reset; kinematics resuming end the alarm.
 
 from __future__ import annotations
 
+import logging
 import math
+from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
+import pybullet as p
+
 from operator_daemon.config import OperatorConfig
-from operator_daemon.devices import DeviceRecorder, HapticDevice, make_device
-from operator_daemon.frames import Pose
+from operator_daemon.devices import DeviceRecorder, DeviceState, HapticDevice, make_device
+from operator_daemon.envforce import env_force_magnitude
+from operator_daemon.frames import Pose, Vec3
+from operator_daemon.modes import AxisLock, ControlMode, ModeMapper
 from operator_daemon.rendering import ForceSource, RenderResult, TwinRenderer
-from operator_daemon.twin import ApplyResult, Twin
+from operator_daemon.twin import ApplyResult, Twin, TwinObject
 from operator_daemon.updater import ModelUpdater
 from shared.clock import ClockFilter, EchoRtt, RttEstimator
-from shared.errors import WireError
+from shared.errors import SceneError, WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, session_tag
 from shared.loop import PeriodStats
+from shared.motion import parse_motion
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
+from shared.viz import VizSink
 from shared.wire.kinematic import (
     ObjectState,
     OperatorSample,
@@ -63,11 +93,15 @@ from shared.wire.messages import (
     SessionStart,
     SessionStop,
     SnapshotRequest,
+    Status,
     decode_message,
     encode_message,
 )
 
 MS = 1_000_000
+DOMAIN = "operator"
+FORCE_ARROW_M_PER_N = 0.02  # the view draws 1 N as a 2 cm arrow
+log = logging.getLogger(__name__)
 
 
 class State(Enum):
@@ -85,25 +119,63 @@ class InkPoint:
 
 
 class VirtualInk:
-    """Proxy contact points with the twin board, in the twin board's frame, with force."""
+    """Proxy contact points with the twin board, in the twin board's frame, with force.
+
+    Stored in four ``array('d')`` columns: appending allocates no Python objects the cyclic
+    garbage collector tracks, so a long drawing does not make full collections slower."""
 
     def __init__(self) -> None:
-        self.points: list[InkPoint] = []
+        self.t_s = array("d")
+        self.x_m = array("d")
+        self.y_m = array("d")
+        self.force_n = array("d")
+
+    def append(self, t_s: float, x_m: float, y_m: float, force_n: float) -> None:
+        self.t_s.append(t_s)
+        self.x_m.append(x_m)
+        self.y_m.append(y_m)
+        self.force_n.append(force_n)
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    @property
+    def points(self) -> list[InkPoint]:
+        return [
+            InkPoint(*row) for row in zip(self.t_s, self.x_m, self.y_m, self.force_n, strict=True)
+        ]
 
     def arrays(self) -> dict[str, list[float]]:
         return {
-            "t_s": [p.t_s for p in self.points],
-            "x_m": [p.x_m for p in self.points],
-            "y_m": [p.y_m for p in self.points],
-            "force_n": [p.force_n for p in self.points],
+            "t_s": self.t_s.tolist(),
+            "x_m": self.x_m.tolist(),
+            "y_m": self.y_m.tolist(),
+            "force_n": self.force_n.tolist(),
         }
 
     def write_csv(self, path: Any) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         with path.open("w") as fh:
             fh.write("t_s,x_m,y_m,force_n\n")
-            for p in self.points:
-                fh.write(f"{p.t_s:.6f},{p.x_m:.6f},{p.y_m:.6f},{p.force_n:.4f}\n")
+            for t, x, y, f in zip(self.t_s, self.x_m, self.y_m, self.force_n, strict=True):
+                fh.write(f"{t:.6f},{x:.6f},{y:.6f},{f:.4f}\n")
+
+
+@dataclass(slots=True)
+class _Proximity:
+    """The nearest point of one obstacle, cached between PyBullet queries."""
+
+    object_id: int
+    point_m: Vec3
+    normal: Vec3  # unit, from the obstacle towards the device point
+
+
+def _cap(f: Vec3, limit: float) -> Vec3:
+    mag = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    if mag <= limit:
+        return f
+    s = limit / mag
+    return (f[0] * s, f[1] * s, f[2] * s)
 
 
 class OperatorCore:
@@ -118,6 +190,7 @@ class OperatorCore:
         *,
         force_source: ForceSource | None = None,
         perf_clock: Callable[[], int] | None = None,
+        viz: VizSink | None = None,
     ) -> None:
         self.config = config
         self.transport = transport
@@ -132,6 +205,40 @@ class OperatorCore:
             self.twin, config.rendering, self.device.max_force_n
         )
         self.updater = ModelUpdater(config.updater)
+        # control modes: the identity until a mode or lock switch (direct, no lock)
+        self.modes = ModeMapper(config.modes)
+        self._modes_identity = (
+            config.modes.mode == ControlMode.DIRECT and config.modes.lock == AxisLock.NONE
+        )
+        self._raw_state: DeviceState | None = None
+        self._mapped_last: tuple[Vec3, int] | None = None
+        # environment force
+        ef = config.env_force
+        self._env_on = ef.enabled
+        self._env_max_n = self.device.max_force_n
+        self._env_every = max(1, round(ef.query_interval_ms))
+        self._env_cache: list[_Proximity] = []
+        self._env_obstacles: list[TwinObject] = []
+        self._env_generation = -1
+        self._env_shape = p.createCollisionShape(
+            p.GEOM_SPHERE, radius=1e-5, physicsClientId=self.twin.client
+        )
+        self.env_force_n: Vec3 = (0.0, 0.0, 0.0)
+        self.force_out_n: Vec3 = (0.0, 0.0, 0.0)
+        # remote monitor
+        self.remote_status: Status | None = None
+        self.monitor_codes: dict[str, int] = {}
+        self.monitor_intervening = False
+        self.remote_holding = False
+        # view
+        self.viz = viz if viz is not None and viz.enabled else None
+        self._viz_every = max(1, round(config.viz_interval_ms))
+        self._viz_generation = -1
+        self._viz_bodies: dict[int, int] = {}
+        self._pen_down = False
+        self._prev_tick_ns: int | None = None
+        self._period_max_ns = 0
+        self._last_oneway_ns: int | None = None
         self.jitter: JitterBuffer[RemoteSample] = JitterBuffer(config.jitter)
         self.clock = ClockFilter()
         self.rtt = RttEstimator()
@@ -145,11 +252,13 @@ class OperatorCore:
         self._kin = RingInbox(maxlen=64)
         self._model = FifoInbox()
         self._control = FifoInbox()
+        self._status = FifoInbox()
         self._snap_replies: deque[list[bytes]] = deque()
         self._subs = [
             transport.subscribe(self.keys.remote_kinematics, self._kin),
             transport.subscribe(self.keys.model_updates, self._model),
             transport.subscribe(self.keys.remote_control, self._control),
+            transport.subscribe(self.keys.remote_status, self._status),
         ]
         self._pub_kin = transport.publisher(self.keys.operator_kinematics, DataClass.KINEMATIC)
         self._pub_ctl = transport.publisher(self.keys.operator_control, DataClass.CONTROL)
@@ -189,6 +298,12 @@ class OperatorCore:
                 "published",
                 "clock_probes",
                 "clock_replies",
+                "status_messages",
+                "monitor_interventions",
+                "motion_laws",
+                "bad_motion_laws",
+                "env_queries",
+                "mode_switches",
             ),
             0,
         )
@@ -224,12 +339,147 @@ class OperatorCore:
         self.updater.clear()
         for obj in self.twin.objects.values():
             self.updater.add_object(obj.object_id, obj.position_m, obj.orientation_xyzw)
+            self._set_motion(obj.object_id, obj.motion)
         self.force_source.reset()
         self._board_id = None
         self.counters["snapshots_loaded"] += 1
         buffered, self._buffered = self._buffered, []
         for msg in buffered:
             self._apply_model(msg, 0)
+
+    def _set_motion(self, object_id: int, motion: dict[str, Any] | None) -> None:
+        if motion is None:
+            self.updater.set_motion(object_id, None)
+            return
+        try:
+            law = parse_motion(motion, f"object {object_id} motion")
+        except SceneError as err:
+            self.counters["bad_motion_laws"] += 1
+            log.warning("ignoring the motion law: %s", err)
+            self.updater.set_motion(object_id, None)
+            return
+        self.counters["motion_laws"] += 1
+        self.updater.set_motion(object_id, law)
+
+    # -- control modes -------------------------------------------------------------------
+
+    def _leave_identity(self) -> None:
+        if self._modes_identity:
+            self._modes_identity = False
+            raw = self._raw_state
+            if raw is not None:
+                self.modes.reset(raw.position_m, raw.orientation_xyzw)
+
+    def set_mode(self, mode: ControlMode | str, now_ns: int) -> None:
+        """Switch the control mode at run time (re-anchors: the target does not jump)."""
+        new = ControlMode(mode)
+        if new == self.modes.mode and self._modes_identity:
+            return
+        self._leave_identity()
+        if new != self.modes.mode:
+            self.counters["mode_switches"] += 1
+            log.info("control mode %s -> %s", self.modes.mode.value, new.value)
+        self.modes.set_mode(new, now_ns)
+
+    def set_lock(self, lock: AxisLock | str) -> None:
+        """Change the axis lock at run time (re-anchors like a mode switch)."""
+        new = AxisLock(lock)
+        if new == self.modes.lock and self._modes_identity:
+            return
+        self._leave_identity()
+        if new != self.modes.lock:
+            self.counters["mode_switches"] += 1
+            log.info("axis lock %s -> %s", self.modes.lock.value, new.value)
+        self.modes.set_lock(new)
+
+    def _map(self, state: DeviceState, now_ns: int) -> DeviceState:
+        """The device reading mapped by the control mode (the identity in plain direct)."""
+        self._raw_state = state
+        if self._modes_identity:
+            return state
+        pos, quat, active = self.modes.update(
+            state.position_m, state.orientation_xyzw, state.engaged, now_ns
+        )
+        tp: Vec3 = (float(pos[0]), float(pos[1]), float(pos[2]))
+        vel: Vec3 = (0.0, 0.0, 0.0)
+        last = self._mapped_last
+        if active and last is not None and now_ns > last[1]:
+            inv = 1e9 / (now_ns - last[1])
+            lp = last[0]
+            vel = ((tp[0] - lp[0]) * inv, (tp[1] - lp[1]) * inv, (tp[2] - lp[2]) * inv)
+        self._mapped_last = (tp, now_ns)
+        return DeviceState(
+            tp,
+            (float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])),
+            vel,
+            state.buttons,
+            active,
+            state.sample_ns,
+            state.seq,
+        )
+
+    # -- environment force ---------------------------------------------------------------
+
+    def _is_obstacle(self, obj: TwinObject) -> bool:
+        ef = self.config.env_force
+        if obj.name == self.config.board_name or obj.object_id == self._board_id:
+            return False
+        if obj.name in ef.obstacle_names:
+            return True
+        return ef.obstacle_prefix is not None and obj.name.startswith(ef.obstacle_prefix)
+
+    def _env_query(self, pos: Vec3) -> None:
+        """Nearest points of the obstacles within reach (PyBullet, at a modest rate)."""
+        twin = self.twin
+        if self._env_generation != twin.generation:
+            self._env_generation = twin.generation
+            self._env_obstacles = [o for o in twin.objects.values() if self._is_obstacle(o)]
+        cache: list[_Proximity] = []
+        d_f = self.config.env_force.d_f_m
+        reach = 2.0 * d_f  # margin: the cached plane is used until the next query
+        for obj in self._env_obstacles:
+            if (
+                not math.isinf(obj.bound_radius_m)
+                and math.dist(pos, obj.position_m) - obj.bound_radius_m > reach
+            ):
+                continue
+            res = p.getClosestPoints(
+                bodyA=obj.body_id,
+                bodyB=-1,
+                distance=reach,
+                collisionShapeB=self._env_shape,
+                collisionShapePositionB=list(pos),
+                physicsClientId=twin.client,
+            )
+            self.counters["env_queries"] += 1
+            if not res:
+                continue
+            best = min(res, key=lambda r: r[8])
+            n = best[7]  # contact normal on B (the probe), pointing towards A (the obstacle)
+            norm = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+            if norm < 1e-12:
+                continue
+            on_a = best[5]
+            cache.append(
+                _Proximity(
+                    obj.object_id,
+                    (on_a[0], on_a[1], on_a[2]),
+                    (-n[0] / norm, -n[1] / norm, -n[2] / norm),
+                )
+            )
+        self._env_cache = cache
+
+    def _env_force(self, pos: Vec3) -> Vec3:
+        """Σ F_max·exp(λ_F·d)·n over the cached obstacle planes, capped at the device's max."""
+        ef = self.config.env_force
+        fx = fy = fz = 0.0
+        for prox in self._env_cache:
+            a, n = prox.point_m, prox.normal
+            d = (pos[0] - a[0]) * n[0] + (pos[1] - a[1]) * n[1] + (pos[2] - a[2]) * n[2]
+            mag = env_force_magnitude(d, ef.F_max_n, ef.d_f_m)
+            if mag > 0.0:
+                fx, fy, fz = fx + mag * n[0], fy + mag * n[1], fz + mag * n[2]
+        return _cap((fx, fy, fz), self._env_max_n)
 
     def _apply_model(self, msg: Any, now_ns: int) -> None:
         if self._snapshot_pending:
@@ -241,6 +491,7 @@ class OperatorCore:
             self.counters["model_applied"] += 1
             if isinstance(msg, ObjectAdded):
                 self.updater.add_object(msg.object_id, msg.position_m, msg.orientation_xyzw)
+                self._set_motion(msg.object_id, msg.motion)
             elif isinstance(msg, ObjectRemoved):
                 self.updater.remove_object(msg.object_id)
         elif res is ApplyResult.STALE:
@@ -261,46 +512,173 @@ class OperatorCore:
             self._pub_ctl.put(
                 encode_message(SessionStart(self.config.session, ROLE_OPERATOR, now_ns))
             )
+        prev = self._prev_tick_ns
+        if prev is not None and now_ns - prev > self._period_max_ns:
+            self._period_max_ns = now_ns - prev
+        self._prev_tick_ns = now_ns
         self._drain_control(now_ns)
         self._drain_model(now_ns)
         self._drain_kinematics(now_ns)
         # model updater → twin
         contact = self.last_result.contact if self.last_result is not None else None
-        changed = self.updater.step(now_ns, 0, contact.object_id if contact is not None else None)
+        clock = self.clock
+        changed = self.updater.step(
+            now_ns,
+            clock.delay_ns // 2 if clock.has_estimate else 0,
+            contact.object_id if contact is not None else None,
+            clock.offset_ns if clock.has_estimate else 0,
+        )
         for oid, (pos, q) in changed.items():
             self.twin.set_pose(oid, pos, q)
+        old_state = self.state
         self._update_state(now_ns)
-        # device → force → device
+        if self.state is not old_state:
+            self._state_changed(old_state, now_ns)
+        # device → control mode → force → device
         perf = self._perf
         t_read = perf() if perf is not None else 0
-        state = self.device.read(now_ns)
+        raw = self.device.read(now_ns)
         if self.recorder is not None:
-            self.recorder.record(state)
-        if self.state is State.RUNNING:
+            self.recorder.record(raw)
+        state = self._map(raw, now_ns)
+        running = self.state is State.RUNNING
+        if running:
             result = self.force_source.render(state, now_ns)
         else:
             self.force_source.reset()
             result = RenderResult((0.0, 0.0, 0.0), state.position_m, None)
-        self.device.write_force(result.force_n, now_ns)
+        force = result.force_n
+        if self._env_on and running and state.engaged:
+            if self._ticks % self._env_every == 0 or self._env_generation != self.twin.generation:
+                self._env_query(state.position_m)
+            env = self._env_force(state.position_m)
+            self.env_force_n = env
+            if env[0] or env[1] or env[2]:
+                force = _cap(
+                    (force[0] + env[0], force[1] + env[1], force[2] + env[2]), self._env_max_n
+                )
+        elif self._env_cache:
+            self._env_cache = []
+            self.env_force_n = (0.0, 0.0, 0.0)
+        self.device.write_force(force, now_ns)
+        self.force_out_n = force
         if perf is not None:
-            t_in = t_read if state.sample_ns == now_ns else min(t_read, state.sample_ns)
+            t_in = t_read if raw.sample_ns == now_ns else min(t_read, raw.sample_ns)
             self.loop_a_ns.append(perf() - t_in)
         self.last_result = result
         ct = result.contact
+        viz = self.viz
         if ct is not None and ct.object_id == self._board_id:
             f = result.force_n
-            self.ink.points.append(
-                InkPoint(
-                    (now_ns - self._start_ns) / 1e9,
-                    ct.point_object_m[0],
-                    ct.point_object_m[1],
-                    math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2),
-                )
+            po = ct.point_object_m
+            self.ink.append(
+                (now_ns - self._start_ns) / 1e9,
+                po[0],
+                po[1],
+                math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
             )
+            if viz is not None:
+                viz.ink(DOMAIN, po, now_ns, object_id=ct.object_id)
+                self._pen_down = True
+        elif self._pen_down:
+            self._pen_down = False
+            if viz is not None and self._board_id is not None:
+                viz.pen_up(DOMAIN, now_ns, object_id=self._board_id)
         self._publish(now_ns, state, result)
         self._low_rate(now_ns)
+        if viz is not None and self._ticks % self._viz_every == 0:
+            self._to_viz(viz, now_ns, state, result, force)
+
+    def _state_changed(self, old: State, now_ns: int) -> None:
+        if self.state is State.ALARM:
+            log.warning("ALARM: no remote kinematics for %.0f ms", self.config.alarm_timeout_ms)
+            text = "ALARM: remote silent"
+        elif old is State.ALARM:
+            log.info("alarm over: remote kinematics resumed")
+            text = "alarm over"
+        else:
+            return
+        if self.viz is not None:
+            self.viz.event(DOMAIN, text, now_ns, "WARN" if self.state is State.ALARM else "INFO")
+
+    def _to_viz(
+        self, viz: VizSink, now_ns: int, state: DeviceState, result: RenderResult, force: Vec3
+    ) -> None:
+        """Hand the view the latest poses and points (slot stores only) and, every 100 ms,
+        the scalars."""
+        twin = self.twin
+        if self._viz_generation != twin.generation:
+            self._viz_generation = twin.generation
+            bodies = {o.object_id: o.body_id for o in twin.objects.values()}
+            for oid in self._viz_bodies.keys() - bodies.keys():
+                viz.remove_object(DOMAIN, oid, now_ns)
+            for oid, body in bodies.items():
+                if self._viz_bodies.get(oid) != body:
+                    viz.object_geometry(DOMAIN, oid, twin.objects[oid].geometry, now_ns)
+            self._viz_bodies = bodies
+        for o in twin.objects.values():
+            viz.object_pose(DOMAIN, o.object_id, o.name, o.position_m, o.orientation_xyzw, now_ns)
+        pos = state.position_m
+        viz.point("operator/device", pos, now_ns)
+        viz.point("operator/proxy", result.proxy_m, now_ns, radius_m=0.004)
+        k = FORCE_ARROW_M_PER_N
+        viz.arrow("operator/force", pos, (force[0] * k, force[1] * k, force[2] * k), now_ns)
+        if self._ticks % (5 * self._viz_every) != 0:
+            return
+        c = self.counters
+        clock = self.clock
+        js = self.jitter.stats()
+        srtt = self.rtt.srtt_ns if self.rtt.count else clock.delay_ns
+        viz.scalar("operator/rtt_ms", srtt / 1e6, now_ns)
+        if self._last_oneway_ns is not None:
+            viz.scalar("operator/oneway_delay_ms", self._last_oneway_ns / 1e6, now_ns)
+        if clock.has_estimate:
+            viz.scalar("operator/clock_offset_ms", clock.offset_ns / 1e6, now_ns)
+        viz.scalar("operator/jitter_depth_ms", js.effective_delay_ns / 1e6, now_ns)
+        viz.scalar("operator/jitter_target_ms", js.target_delay_ns / 1e6, now_ns)
+        total = c["remote_samples"] + c["lost"]
+        viz.scalar("operator/loss_pct", 100.0 * c["lost"] / total if total else 0.0, now_ns)
+        viz.scalar("operator/loop_period_ms", self._period_max_ns / 1e6, now_ns)
+        self._period_max_ns = 0
+        errs = self.updater.errors()
+        if errs:
+            worst = max(e.position_error_m for e in errs.values())
+            viz.scalar("operator/twin_error_mm", worst * 1e3, now_ns)
+
+    def _drain_status(self, now_ns: int) -> None:
+        for rec in self._status.drain():
+            try:
+                msg = decode_message(rec.payload)
+            except WireError:
+                self.counters["malformed_dropped"] += 1
+                continue
+            if not isinstance(msg, Status):
+                self.counters["malformed_dropped"] += 1
+                continue
+            self.counters["status_messages"] += 1
+            self.remote_status = msg
+            self.monitor_codes = dict(msg.codes)
+
+    def _monitor_flags(self, intervening: bool, holding: bool, now_ns: int) -> None:
+        if intervening != self.monitor_intervening:
+            self.monitor_intervening = intervening
+            if intervening:
+                self.counters["monitor_interventions"] += 1
+            codes = ", ".join(f"{k}={v}" for k, v in sorted(self.monitor_codes.items()))
+            text = (
+                f"remote monitor intervening ({codes or 'no status yet'})"
+                if intervening
+                else "remote monitor stopped intervening"
+            )
+            log.info("%s", text)
+            if self.viz is not None:
+                self.viz.event(DOMAIN, text, now_ns, "WARN" if intervening else "INFO")
+        if holding != self.remote_holding:
+            self.remote_holding = holding
+            log.info("remote robot %s", "holding" if holding else "following again")
 
     def _drain_control(self, now_ns: int) -> None:
+        self._drain_status(now_ns)
         for rec in self._control.drain():
             try:
                 msg = decode_message(rec.payload)
@@ -377,6 +755,8 @@ class OperatorCore:
                 continue
             c["remote_samples"] += 1
             self._last_remote_ns = rec.arrival_ns
+            if self.clock.has_estimate:
+                self._last_oneway_ns = self.clock.incoming_delay_ns(s.send_ns, rec.arrival_ns)
             if s.echo_seq is not None:
                 self.echo.on_echo(s.echo_seq, s.echo_hold_us, rec.arrival_ns)
             res = self.jitter.push(s.seq, s.send_ns, rec.arrival_ns, s)
@@ -392,7 +772,14 @@ class OperatorCore:
             if rel.reason == "lost":
                 c["lost"] += 1
             item = rel.item
-            if item is None or self._snapshot_pending:
+            if item is None:
+                continue
+            if (
+                item.monitor_intervening is not self.monitor_intervening
+                or item.holding is not self.remote_holding
+            ):
+                self._monitor_flags(item.monitor_intervening, item.holding, now_ns)
+            if self._snapshot_pending:
                 continue
             observed = (
                 self.clock.to_local(item.send_ns)
@@ -534,7 +921,23 @@ class OperatorCore:
                 "deferrals": self.updater.deferrals,
                 "errors_m": {str(k): e.position_error_m for k, e in self.updater.errors().items()},
             },
-            "ink_points": len(self.ink.points),
+            "ink_points": len(self.ink),
+            "modes": {
+                "mode": self.modes.mode.value,
+                "lock": self.modes.lock.value,
+                "identity": self._modes_identity,
+            },
+            "env_force_n": list(self.env_force_n),
+            "monitor": {
+                "intervening": self.monitor_intervening,
+                "holding": self.remote_holding,
+                "codes": dict(self.monitor_codes),
+                "status_values": (
+                    {} if self.remote_status is None else dict(self.remote_status.values)
+                ),
+                "status_text": "" if self.remote_status is None else self.remote_status.text,
+                "status_now_ns": None if self.remote_status is None else self.remote_status.now_ns,
+            },
         }
         if self.period_stats is not None:
             ps = self.period_stats.summary()

@@ -15,8 +15,11 @@ object that jumps under the finger is felt as a force spike). Strategies:
 
 Optional forward prediction by the estimated one-way delay plus the age of the observation
 (``constant-velocity``: the observation's velocity, or a jump-robust estimate from successive
-observations). A :class:`Predictor` may replace it (e.g. from an object's known motion law in
-``ObjectAdded.motion``). :meth:`ModelUpdater.errors` reports the twin-vs-latest-observation
+observations), or ``motion-law``: the object's known motion law from ``ObjectAdded.motion``
+(:mod:`shared.motion`, registered with :meth:`ModelUpdater.set_motion`) moves the observation
+from its law time (the remote's clock: local observation time + clock offset) forward by the
+horizon; objects without a law fall back to constant velocity. A :class:`Predictor` may replace
+both. :meth:`ModelUpdater.errors` reports the twin-vs-latest-observation
 error per object.
 """
 
@@ -31,6 +34,7 @@ from pydantic import Field
 
 from operator_daemon.frames import Pose, Quat, Vec3, quat_angle, slerp
 from shared.config import Frozen
+from shared.motion import MotionLaw
 
 Predictor = Callable[[int, Pose, Vec3, float], Pose]
 """``predictor(object_id, observed_pose, velocity_m_s, horizon_s) -> predicted pose``."""
@@ -45,7 +49,7 @@ class UpdaterConfig(Frozen):
     orientation_time_constant_ms: float = Field(default=40.0, gt=0.0)
     max_angular_speed_rad_s: float = Field(default=1.0, gt=0.0)
     max_deferral_ms: float = Field(default=300.0, ge=0.0)
-    prediction: Literal["none", "constant-velocity"] = "none"
+    prediction: Literal["none", "constant-velocity", "motion-law"] = "none"
     max_prediction_ms: float = Field(default=200.0, ge=0.0)
     jump_threshold_m: float = Field(
         default=0.003, gt=0.0, description="an observation step above this is a jump, not motion"
@@ -93,6 +97,8 @@ class ModelUpdater:
         self.config = config
         self._predictor = predictor
         self._tracks: dict[int, _Track] = {}
+        self._laws: dict[int, MotionLaw] = {}
+        self._clock_offset_ns = 0
         self._last_ns: int | None = None
         self.jumps = 0
         self.deferrals = 0
@@ -108,9 +114,21 @@ class ModelUpdater:
 
     def remove_object(self, object_id: int) -> None:
         self._tracks.pop(object_id, None)
+        self._laws.pop(object_id, None)
 
     def clear(self) -> None:
         self._tracks.clear()
+        self._laws.clear()
+
+    def set_motion(self, object_id: int, law: MotionLaw | None) -> None:
+        """The object's known motion law (None: none), used by ``prediction = motion-law``."""
+        if law is None:
+            self._laws.pop(object_id, None)
+        else:
+            self._laws[object_id] = law
+
+    def motion(self, object_id: int) -> MotionLaw | None:
+        return self._laws.get(object_id)
 
     def __contains__(self, object_id: int) -> bool:
         return object_id in self._tracks
@@ -174,6 +192,18 @@ class ModelUpdater:
         if self._predictor is not None:
             pos, q = self._predictor(object_id, (tr.obs_x, tr.obs_q), tr.obs_v, horizon_s)
             return pos, q, tr.obs_v
+        law = self._laws.get(object_id) if c.prediction == "motion-law" else None
+        if law is not None:
+            t0 = law.law_time_s(tr.obs_ns + self._clock_offset_ns)
+            t1 = t0 + horizon_s
+            pos, q = law.predict(tr.obs_x, tr.obs_q, t0, t1)
+            ahead, _ = law.predict(tr.obs_x, tr.obs_q, t0, t1 + 1e-3)
+            vel = (
+                (ahead[0] - pos[0]) * 1e3,
+                (ahead[1] - pos[1]) * 1e3,
+                (ahead[2] - pos[2]) * 1e3,
+            )
+            return pos, q, vel
         v = tr.obs_v
         x = tr.obs_x
         return (
@@ -183,11 +213,18 @@ class ModelUpdater:
         )
 
     def step(
-        self, now_ns: int, one_way_delay_ns: int = 0, contact_object_id: int | None = None
+        self,
+        now_ns: int,
+        one_way_delay_ns: int = 0,
+        contact_object_id: int | None = None,
+        clock_offset_ns: int = 0,
     ) -> dict[int, Pose]:
         """Advance every follower to ``now_ns``; returns the poses that changed (object id →
-        pose) for the twin. ``contact_object_id``: the object the proxy touches, if any."""
+        pose) for the twin. ``contact_object_id``: the object the proxy touches, if any.
+        ``clock_offset_ns`` (remote clock − local clock) places observations on a motion
+        law's time axis."""
         c = self.config
+        self._clock_offset_ns = clock_offset_ns
         dt = 0.0 if self._last_ns is None else max(0.0, (now_ns - self._last_ns) / 1e9)
         self._last_ns = now_ns
         out: dict[int, Pose] = {}
