@@ -41,7 +41,19 @@ BOARD = ObjectAdded(
     (0.35, 0.0, 0.05),
     (0.0, 0.0, 0.0, 1.0),
     False,
-    {"kind": "sine", "axis": [0.0, 1.0, 0.0], "amplitude_m": 0.05, "period_s": 6.28},
+    # shared.motion schema: the sine slide of board_y (law time = the stand-in's clock)
+    {
+        "type": "composite",
+        "epoch_ns": 0,
+        "base_position_m": [0.35, 0.0, 0.05],
+        "lateral": {
+            "axis": [0.0, 1.0, 0.0],
+            "amplitude_m": 0.05,
+            "speed_m_s": 0.05,
+            "profile": "sine",
+            "phase_s": 0.0,
+        },
+    },
 )
 
 

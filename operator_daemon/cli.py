@@ -38,6 +38,15 @@ def build_config(
     return load(OperatorConfig, config, overrides)
 
 
+def _cpu_list(text: str) -> list[Any]:
+    """``"0,1"`` → [0, 1]; a non-integer entry is passed through for the config to reject."""
+    out: list[Any] = []
+    for part in text.split(","):
+        part = part.strip()
+        out.append(int(part) if part.isdigit() else part)
+    return out
+
+
 @app.callback()
 def _root() -> None:
     """Operator daemon of the model-mediated teleoperation system."""
@@ -104,6 +113,69 @@ def run(
             "--record-device-csv", help="Record every device state to this CSV (replayable)."
         ),
     ] = None,
+    prediction: Annotated[
+        str | None,
+        typer.Option(
+            "--prediction",
+            help="Model updater forward prediction: none, constant-velocity or motion-law "
+            "(the object's declared motion law, else constant velocity).",
+        ),
+    ] = None,
+    mode_control: Annotated[
+        str | None,
+        typer.Option(
+            "--mode-control",
+            help="Control mode at start: direct (MMT default), proportional or velocity "
+            "(--mode is the Zenoh mode).",
+        ),
+    ] = None,
+    axis_lock: Annotated[
+        str | None,
+        typer.Option(
+            "--axis-lock", help="Axis lock at start: none, translation, rotation or tool_z."
+        ),
+    ] = None,
+    env_force: Annotated[
+        bool | None,
+        typer.Option(
+            "--env-force/--no-env-force",
+            help="Environment-induced force near twin obstacles (default on).",
+        ),
+    ] = None,
+    viz: Annotated[
+        str | None,
+        typer.Option(
+            "--viz",
+            help="Rerun view: none, spawn (local viewer), connect (--viz-address), serve "
+            "(web viewer on --viz-web-port) or save (--viz-rrd).",
+        ),
+    ] = None,
+    viz_address: Annotated[
+        str | None,
+        typer.Option(
+            "--viz-address", help="Viewer URL for --viz connect, e.g. rerun+http://host:9876/proxy."
+        ),
+    ] = None,
+    viz_rrd: Annotated[
+        Path | None, typer.Option("--viz-rrd", help="Recording file for --viz save.")
+    ] = None,
+    viz_web_port: Annotated[
+        int | None, typer.Option("--viz-web-port", help="Web viewer port for --viz serve.")
+    ] = None,
+    sched_fifo_priority: Annotated[
+        int | None,
+        typer.Option(
+            "--sched-fifo-priority",
+            help="Opt-in: run the 1 kHz thread in SCHED_FIFO at this priority (1-99; needs "
+            "CAP_SYS_NICE, else a warning).",
+        ),
+    ] = None,
+    cpu_affinity: Annotated[
+        str | None,
+        typer.Option(
+            "--cpu-affinity", help="Opt-in: pin the 1 kHz thread to these CPUs, e.g. 1 or 0,1."
+        ),
+    ] = None,
 ) -> None:
     """Run the operator daemon (a 1 kHz loop) until SIGINT/SIGTERM or --duration-s."""
     overrides: dict[str, Any] = zenoh_overrides(mode, connect, listen, zenoh_config, session)
@@ -114,6 +186,19 @@ def run(
         ("device.csv_path", None if csv_path is None else str(csv_path)),
         ("device.replay_path", None if replay_path is None else str(replay_path)),
         ("updater.strategy", updater),
+        ("updater.prediction", prediction),
+        ("modes.mode", mode_control),
+        ("modes.lock", axis_lock),
+        ("env_force.enabled", env_force),
+        ("viz.mode", viz),
+        ("viz.address", viz_address),
+        ("viz.rrd_path", None if viz_rrd is None else str(viz_rrd)),
+        ("viz.web_port", viz_web_port),
+        ("realtime.sched_fifo_priority", sched_fifo_priority),
+        (
+            "realtime.cpu_affinity",
+            None if cpu_affinity is None else _cpu_list(cpu_affinity),
+        ),
         ("outputs.virtual_ink_csv", None if virtual_ink_csv is None else str(virtual_ink_csv)),
         ("outputs.stats_json", None if stats_json is None else str(stats_json)),
         (

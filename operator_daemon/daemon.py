@@ -1,22 +1,41 @@
-"""The operator daemon's thin shell: Zenoh transport, the core on a DeadlineLoop thread,
-signals / duration / loop error, outputs, clean shutdown (architecture notes)."""
+"""The operator daemon's thin shell: Zenoh transport, the optional Rerun sink, the core on a
+DeadlineLoop thread, signals / duration / loop error, outputs, clean shutdown (architecture
+notes).
+
+Real-time set-up (``cfg.realtime``): after start-up the heap is collected once and frozen
+(``gc.freeze()``: the tens of thousands of module/PyBullet/zenoh objects never take part in a
+collection again) and the generation-0 threshold is raised, so no multi-millisecond full
+collection lands in the 1 kHz loop; ``sys.setswitchinterval`` is lowered so a thread that
+holds the GIL gives it up quickly when the loop wakes. Opt-in for deployments: the loop thread
+pinned to CPUs (``cpu_affinity``) and/or in SCHED_FIFO (``sched_fifo_priority``; needs
+CAP_SYS_NICE — without it a warning is logged and the loop runs normally). The interpreter
+settings are restored when ``run`` returns.
+"""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import json
+import logging
 import math
+import os
 import signal
+import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from operator_daemon.config import OperatorConfig
+from operator_daemon.config import OperatorConfig, RealtimeConfig
 from operator_daemon.core import OperatorCore
 from shared.errors import DeviceError
 from shared.loop import DeadlineLoop
+from shared.viz import VizSink
 from shared.zenoh_transport import ZenohTransport
+
+log = logging.getLogger(__name__)
 
 
 def _jsonable(value: Any) -> Any:
@@ -41,35 +60,67 @@ def write_outputs(core: OperatorCore, cfg: OperatorConfig) -> None:
         path.write_text(json.dumps(_jsonable(core.stats()), indent=2) + "\n")
 
 
+def loop_thread_setup(rt: RealtimeConfig) -> None:
+    """Runs on the 1 kHz thread before its first step: the opt-in affinity and SCHED_FIFO
+    (for that thread only). A refusal by the OS is logged, never fatal."""
+    if rt.cpu_affinity is not None:
+        try:
+            os.sched_setaffinity(0, rt.cpu_affinity)
+            log.info("1 kHz thread pinned to CPUs %s", sorted(rt.cpu_affinity))
+        except (OSError, ValueError) as err:
+            log.warning("realtime.cpu_affinity = %s refused: %s", list(rt.cpu_affinity), err)
+    if rt.sched_fifo_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt.sched_fifo_priority))
+            log.info("1 kHz thread in SCHED_FIFO, priority %d", rt.sched_fifo_priority)
+        except (OSError, AttributeError) as err:
+            log.warning(
+                "realtime.sched_fifo_priority = %d refused: %s", rt.sched_fifo_priority, err
+            )
+
+
+@contextlib.contextmanager
+def interpreter_tuning(rt: RealtimeConfig) -> Iterator[None]:
+    """GC freeze / threshold and the GIL switch interval for the run; restored afterwards."""
+    old_threshold = gc.get_threshold()
+    old_switch = sys.getswitchinterval()
+    frozen = False
+    try:
+        if rt.gc_freeze:
+            gc.collect()
+            gc.freeze()
+            frozen = True
+        if rt.gc_threshold0 is not None:
+            gc.set_threshold(rt.gc_threshold0, *old_threshold[1:])
+        if rt.switch_interval_ms is not None:
+            sys.setswitchinterval(rt.switch_interval_ms / 1e3)
+        yield
+    finally:
+        sys.setswitchinterval(old_switch)
+        gc.set_threshold(*old_threshold)
+        if frozen:
+            gc.unfreeze()
+
+
+def _setup_logging() -> None:
+    root = logging.getLogger()
+    if not root.handlers:
+        logging.basicConfig(level=logging.INFO, format="teleop-operator: %(message)s")
+
+
 async def run(cfg: OperatorConfig, *, ready: asyncio.Event | None = None) -> OperatorCore:
     """Run until SIGINT/SIGTERM, ``cfg.duration_s``, or an error in the loop; returns the core."""
+    _setup_logging()
     transport = ZenohTransport(cfg.zenoh)
+    viz: VizSink | None = None
     try:
-        core = OperatorCore(cfg, transport, perf_clock=time.monotonic_ns)
-        loop_ = DeadlineLoop(1_000_000, core.tick)
+        viz = VizSink(cfg.viz, cfg.session, recording_name=f"teleop {cfg.session} (operator)")
+        core = OperatorCore(cfg, transport, perf_clock=time.monotonic_ns, viz=viz)
+        loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(cfg.realtime))
         core.period_stats = loop_.stats
-        stop = asyncio.Event()
-        aloop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                aloop.add_signal_handler(sig, stop.set)
-        thread = loop_.start("operator-1khz")
-        print(f"teleop-operator: running session {cfg.session!r}", flush=True)
-        if ready is not None:
-            ready.set()
-        deadline = None if cfg.duration_s is None else aloop.time() + cfg.duration_s
-        try:
-            while not stop.is_set() and thread.is_alive():
-                timeout = 0.1 if deadline is None else min(0.1, max(0.0, deadline - aloop.time()))
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(stop.wait(), timeout)
-                if deadline is not None and aloop.time() >= deadline:
-                    break
-        finally:
-            loop_.stop()
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(NotImplementedError, RuntimeError):
-                    aloop.remove_signal_handler(sig)
+        with interpreter_tuning(cfg.realtime):
+            await _run_loop(cfg, core, loop_, ready)
+        viz.close()
         write_outputs(core, cfg)
         core.close()
         if loop_.error is not None:
@@ -78,4 +129,33 @@ async def run(cfg: OperatorConfig, *, ready: asyncio.Event | None = None) -> Ope
             )
         return core
     finally:
+        if viz is not None:
+            viz.close()
         transport.close()
+
+
+async def _run_loop(
+    cfg: OperatorConfig, core: OperatorCore, loop_: DeadlineLoop, ready: asyncio.Event | None
+) -> None:
+    stop = asyncio.Event()
+    aloop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            aloop.add_signal_handler(sig, stop.set)
+    thread = loop_.start("operator-1khz")
+    print(f"teleop-operator: running session {cfg.session!r}", flush=True)
+    if ready is not None:
+        ready.set()
+    deadline = None if cfg.duration_s is None else aloop.time() + cfg.duration_s
+    try:
+        while not stop.is_set() and thread.is_alive():
+            timeout = 0.1 if deadline is None else min(0.1, max(0.0, deadline - aloop.time()))
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), timeout)
+            if deadline is not None and aloop.time() >= deadline:
+                break
+    finally:
+        loop_.stop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                aloop.remove_signal_handler(sig)

@@ -102,6 +102,9 @@ class DeadlineLoop:
 
     ``coarse_margin_ns``: the wait is one ``time.sleep`` until this much before the deadline,
     then short sleeps of ``fine_sleep_s`` (each releases the GIL) until the deadline.
+    ``on_start`` (optional) runs first on the loop's own thread (e.g. CPU affinity or a
+    real-time scheduling class for that thread only); an exception from it stops the loop
+    like one from ``step``.
     """
 
     def __init__(
@@ -114,6 +117,7 @@ class DeadlineLoop:
         fine_sleep_s: float = 20e-6,
         max_catchup_periods: int = 5,
         stats: PeriodStats | None = None,
+        on_start: Callable[[], None] | None = None,
     ) -> None:
         if period_ns <= 0:
             raise ValueError(f"period_ns must be > 0, got {period_ns}")
@@ -124,6 +128,7 @@ class DeadlineLoop:
         self._fine_sleep_s = fine_sleep_s
         self._max_catchup = max_catchup_periods
         self.stats = stats or PeriodStats()
+        self._on_start = on_start
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
@@ -133,8 +138,10 @@ class DeadlineLoop:
         the loop and is kept in ``error`` (and re-raised)."""
         lower_timer_slack()
         clock = self._clock
-        deadline = clock()
         try:
+            if self._on_start is not None:
+                self._on_start()
+            deadline = clock()
             while not self._stop.is_set():
                 now = self._wait_until(deadline)
                 self._step(now)

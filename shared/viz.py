@@ -428,9 +428,13 @@ def geometry_archetype(geometry: Any, color: tuple[int, int, int, int]) -> Any:
     """The Rerun archetype of a geometry, in the object's own frame.
 
     Accepted (attributes or dict keys): a mesh with ``vertices`` and ``triangles``/``faces``/
-    ``indices`` (flat or (n, 3)); a box with ``half_extents`` (or ``size``/``extents``, full
-    lengths); a capsule or cylinder with ``radius`` and ``length``/``height`` and ``shape``/
-    ``kind`` naming it; a sphere with ``radius``. Anything else is a ConfigError.
+    ``indices`` (flat or (n, 3); or little-endian float32 / uint32 ``bytes`` as in
+    ``shared.wire.TriangleMesh``); a box with ``half_extents``/``half_extents_m`` (or
+    ``size``/``extents``, full lengths); a capsule or cylinder with ``radius``/``radius_m`` and
+    ``length``/``height``/``height_m`` and ``shape``/``kind`` naming it; a sphere with
+    ``radius``/``radius_m``; a ``plane`` shape (the object's z = 0 plane, drawn as a 1 m square).
+    ``shared.wire`` Primitive and TriangleMesh are therefore accepted as they are. Anything else
+    is a ConfigError.
     """
     import numpy as np
     import rerun as rr
@@ -438,18 +442,28 @@ def geometry_archetype(geometry: Any, color: tuple[int, int, int, int]) -> Any:
     vertices = _field(geometry, "vertices", "vertex_positions")
     if vertices is not None:
         faces = _field(geometry, "triangles", "faces", "indices", "triangle_indices")
-        verts = np.asarray(vertices, dtype=np.float32).reshape(-1, 3)
-        tris = None if faces is None else np.asarray(faces, dtype=np.uint32).reshape(-1, 3)
+        if isinstance(vertices, (bytes, bytearray, memoryview)):
+            verts = np.frombuffer(vertices, dtype="<f4").astype(np.float32).reshape(-1, 3)
+        else:
+            verts = np.asarray(vertices, dtype=np.float32).reshape(-1, 3)
+        if faces is None:
+            tris = None
+        elif isinstance(faces, (bytes, bytearray, memoryview)):
+            tris = np.frombuffer(faces, dtype="<u4").astype(np.uint32).reshape(-1, 3)
+        else:
+            tris = np.asarray(faces, dtype=np.uint32).reshape(-1, 3)
         return rr.Mesh3D(vertex_positions=verts, triangle_indices=tris, albedo_factor=color)
     shape = str(_field(geometry, "shape", "kind", "type") or "").lower()
     shape = shape.rsplit(".", 1)[-1]
-    half = _field(geometry, "half_extents")
+    if shape == "plane":
+        return rr.Boxes3D(half_sizes=[(0.5, 0.5, 0.0)], colors=[color], fill_mode="solid")
+    half = _field(geometry, "half_extents", "half_extents_m")
     full = _field(geometry, "size", "extents", "dims")
     if half is not None or (full is not None and shape in ("", "box")):
         halves = half if half is not None else [0.5 * float(v) for v in full]
         return rr.Boxes3D(half_sizes=[halves], colors=[color], fill_mode="solid")
-    radius = _field(geometry, "radius")
-    length = _field(geometry, "length", "height")
+    radius = _field(geometry, "radius", "radius_m")
+    length = _field(geometry, "length", "height", "height_m")
     if radius is not None and length is not None:
         if "capsule" in shape:
             return rr.Capsules3D(

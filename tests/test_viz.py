@@ -84,3 +84,30 @@ def test_saved_recording_holds_both_domains(tmp_path: Path) -> None:
         "/events/remote",
     ):
         assert entity in printed, entity
+
+
+def test_wire_geometry_classes_are_accepted_as_they_are() -> None:
+    """shared.wire's Primitive (``*_m`` fields, ``plane``) and TriangleMesh (bytes)."""
+    import numpy as np
+    import rerun as rr
+
+    from shared.wire.messages import Primitive, TriangleMesh
+
+    color = (1, 2, 3, 255)
+    box = geometry_archetype(Primitive.box(0.15, 0.10, 0.005), color)
+    assert isinstance(box, rr.Boxes3D)
+    assert np.allclose(box.half_sizes.as_arrow_array().to_pylist()[0], [0.15, 0.10, 0.005])
+    assert isinstance(geometry_archetype(Primitive.sphere(0.05), color), rr.Ellipsoids3D)
+    assert isinstance(geometry_archetype(Primitive.cylinder(0.05, 0.2), color), rr.Cylinders3D)
+    assert isinstance(
+        geometry_archetype(Primitive("capsule", None, 0.02, 0.1), color), rr.Capsules3D
+    )
+    assert isinstance(geometry_archetype(Primitive("plane"), color), rr.Boxes3D)
+    verts = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]
+    mesh = TriangleMesh.from_arrays(verts, [[0, 1, 2], [0, 1, 3]])
+    arch = geometry_archetype(mesh, color)
+    assert isinstance(arch, rr.Mesh3D)
+    got = np.asarray(arch.vertex_positions.as_arrow_array().to_pylist())
+    assert np.allclose(got, verts)
+    tris = arch.triangle_indices.as_arrow_array().to_pylist()
+    assert [list(t) for t in tris] == [[0, 1, 2], [0, 1, 3]]
