@@ -15,6 +15,7 @@ from shared.wire.messages import (
     ObjectAdded,
     SceneSnapshot,
     SessionStart,
+    Status,
     decode_message,
     encode_message,
 )
@@ -38,6 +39,7 @@ class FakeRemote:
         self._model = transport.publisher(self.keys.model_updates, DataClass.MODEL)
         self._kin = transport.publisher(self.keys.remote_kinematics, DataClass.KINEMATIC)
         self._ctl = transport.publisher(self.keys.remote_control, DataClass.CONTROL)
+        self._status = transport.publisher(self.keys.remote_status, DataClass.CONTROL)
         self._ctl_in = FifoInbox()
         self._op_in = FifoInbox()
         transport.subscribe(self.keys.operator_control, self._ctl_in)
@@ -45,6 +47,12 @@ class FakeRemote:
         self.operator_samples: list[bytes] = []
         self.seq = 0
         self.silent = False
+        self.holding = False
+        self.intervening = False
+
+    def status(self, now_ns: int, codes: dict[str, int], text: str = "") -> None:
+        """Publish a monitor Status (codes = counts per monitor status-code name)."""
+        self._status.put(encode_message(Status("remote", now_ns, codes, {}, text)))
 
     def _serve(self, _payload: bytes) -> bytes:
         self.snapshots_served += 1
@@ -96,6 +104,8 @@ class FakeRemote:
             (0.0, 0.0, 0.0, 1.0),
             (0.0, 0.0, 0.0),
             objects=objs,
+            holding=self.holding,
+            monitor_intervening=self.intervening,
         )
         self._kin.put(encode_remote(s))
         self.seq = next_seq(self.seq)

@@ -115,3 +115,27 @@ def test_sleep_based_wait_does_not_starve_other_threads() -> None:
     stop.set()
     t.join()
     assert counter[0] > 50
+
+
+def test_on_start_runs_first_on_the_loop_thread_and_its_error_stops_the_loop() -> None:
+    seen: list[str] = []
+    done = threading.Event()
+
+    def step(_: int) -> None:
+        seen.append("step")
+        done.set()
+
+    loop = DeadlineLoop(
+        1_000_000, step, on_start=lambda: seen.append(threading.current_thread().name)
+    )
+    loop.start("on-start-test")
+    assert done.wait(5.0)
+    loop.stop()
+    assert seen[0] == "on-start-test" and seen[1] == "step"
+
+    def refuse() -> None:
+        raise PermissionError("no")
+
+    loop = DeadlineLoop(1_000_000, step, on_start=refuse)
+    loop.start().join(2.0)
+    assert isinstance(loop.error, PermissionError) and loop.stats.steps == 0

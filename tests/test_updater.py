@@ -9,6 +9,7 @@ from operator_daemon.frames import quat_angle, quat_from_axis_angle
 from operator_daemon.rendering import RenderingConfig, TwinRenderer
 from operator_daemon.twin import Twin
 from operator_daemon.updater import ModelUpdater, UpdaterConfig
+from shared.motion import parse_motion
 from tests.twin_fakes import board
 
 MS = 1_000_000
@@ -121,3 +122,45 @@ def test_model_jump_under_the_finger(strategy: str, expect_step: bool) -> None:
             assert max(steps) <= 0.35
     finally:
         twin.close()
+
+
+def test_motion_law_prediction_follows_the_declared_law_where_constant_velocity_overshoots() -> (
+    None
+):
+    """A triangle slide observed 40 ms late, just before it turns: the law predicts the turn,
+    constant velocity runs on past it. Observations are local-clock times; the remote clock
+    is 5 s ahead (clock_offset_ns)."""
+    law = parse_motion(
+        {"lateral": {"axis": [0, 1, 0], "amplitude_m": 0.05, "speed_m_s": 0.05}, "epoch_ns": 0}
+    )
+    offset = 5_000_000_000
+    delay_ns = 40 * MS
+
+    def truth(remote_ns: int) -> float:
+        return law.pose_at(law.law_time_s(remote_ns))[0][1]
+
+    results = {}
+    for prediction in ("motion-law", "constant-velocity"):
+        up = ModelUpdater(UpdaterConfig(strategy="immediate", prediction=prediction))
+        up.add_object(1, (0.35, 0.0, 0.05), Q0)
+        up.set_motion(1, law)
+        # the slide turns at law time 1 s (remote 1 s → local −4 s); observe up to 0.99 s
+        for k in range(0, 990):
+            obs_local = k * MS - offset
+            pos = (0.35, truth(k * MS), 0.05)
+            up.observe(1, pos, Q0, None, obs_local)
+            up.step(obs_local + delay_ns, 0, None, offset)
+        results[prediction] = up.pose(1)[0][1]
+    now_remote = 989 * MS + delay_ns
+    assert results["motion-law"] == pytest.approx(truth(now_remote), abs=1e-6)
+    assert abs(results["constant-velocity"] - truth(now_remote)) > 1e-3
+    # without a law, motion-law falls back to constant velocity
+    up = ModelUpdater(UpdaterConfig(strategy="immediate", prediction="motion-law"))
+    up.add_object(1, (0.0, 0.0, 0.0), Q0)
+    up.observe(1, (0.0, 0.0, 0.0), Q0, (0.0, 0.1, 0.0), 0)
+    up.step(10 * MS)
+    assert up.pose(1)[0][1] == pytest.approx(0.001)
+    up.set_motion(1, law)
+    assert up.motion(1) is law
+    up.remove_object(1)
+    assert up.motion(1) is None
