@@ -119,7 +119,7 @@ async def run(cfg: OperatorConfig, *, ready: asyncio.Event | None = None) -> Ope
         loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(cfg.realtime))
         core.period_stats = loop_.stats
         with interpreter_tuning(cfg.realtime):
-            await _run_loop(cfg, core, loop_, ready)
+            await _run_loop(cfg, loop_, ready)
         viz.close()
         write_outputs(core, cfg)
         core.close()
@@ -134,9 +134,10 @@ async def run(cfg: OperatorConfig, *, ready: asyncio.Event | None = None) -> Ope
         transport.close()
 
 
-async def _run_loop(
-    cfg: OperatorConfig, core: OperatorCore, loop_: DeadlineLoop, ready: asyncio.Event | None
-) -> None:
+async def _run_loop(cfg: OperatorConfig, loop_: DeadlineLoop, ready: asyncio.Event | None) -> None:
+    """Wait for a signal, the duration or the loop thread's end without polling: a main
+    thread that woke every 100 ms would take the GIL from the 1 kHz thread each time (and,
+    when the OS preempts it while it holds the GIL, stall the loop for milliseconds)."""
     stop = asyncio.Event()
     aloop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -146,16 +147,17 @@ async def _run_loop(
     print(f"teleop-operator: running session {cfg.session!r}", flush=True)
     if ready is not None:
         ready.set()
-    deadline = None if cfg.duration_s is None else aloop.time() + cfg.duration_s
+    stopped = asyncio.ensure_future(stop.wait())
+    ended = aloop.run_in_executor(None, thread.join)  # a blocked join holds no GIL
     try:
-        while not stop.is_set() and thread.is_alive():
-            timeout = 0.1 if deadline is None else min(0.1, max(0.0, deadline - aloop.time()))
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), timeout)
-            if deadline is not None and aloop.time() >= deadline:
-                break
+        waits: set[asyncio.Future[Any]] = {stopped, ended}
+        await asyncio.wait(waits, timeout=cfg.duration_s, return_when=asyncio.FIRST_COMPLETED)
     finally:
         loop_.stop()
+        stopped.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await stopped
+        await ended
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 aloop.remove_signal_handler(sig)
