@@ -12,6 +12,7 @@ p99.9 ≤ 3 ms.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -26,7 +27,9 @@ from shared.testing import loopback_endpoints
 
 
 def measure(
-    duration_s: float, session: str = "bench-operator"
+    duration_s: float,
+    session: str = "bench-operator",
+    operator_args: tuple[str, ...] = (),
 ) -> tuple[dict[str, float], dict[str, object]]:
     endpoints = loopback_endpoints()
     listen = [a for e in endpoints for a in ("--listen", e)]
@@ -65,6 +68,7 @@ def measure(
                     str(duration_s),
                     "--stats-json",
                     str(stats_path),
+                    *operator_args,
                 ],
                 capture_output=True,
                 text=True,
@@ -105,15 +109,32 @@ def register(app: typer.Typer) -> None:
         json_path: Annotated[
             Path | None, typer.Option("--json", help="Write spec-08 JSON here.")
         ] = None,
+        sched_fifo_priority: Annotated[
+            int | None,
+            typer.Option(
+                "--sched-fifo-priority",
+                help="Pass --sched-fifo-priority to teleop-operator (opt-in real-time thread).",
+            ),
+        ] = None,
     ) -> None:
         """Operator daemon loop period and in-daemon loop A against a remote process."""
         started = time.time()
         dur = duration_s or (10.0 if quick else 60.0)
-        metrics, _stats = measure(dur)
+        extra: tuple[str, ...] = ()
+        if sched_fifo_priority is not None:
+            extra = ("--sched-fifo-priority", str(sched_fifo_priority))
+        load_before = os.getloadavg()[0]
+        metrics, _stats = measure(dur, operator_args=extra)
         result = make_result(
             "loops",
             quick=quick,
-            params={"duration_s": dur, "remote": "standin", "suite_variant": "operator-only"},
+            params={
+                "duration_s": dur,
+                "remote": "standin",
+                "suite_variant": "operator-only",
+                "sched_fifo_priority": sched_fifo_priority,
+                "load_average_1min_before": load_before,
+            },
             metrics=metrics,
         )
         print_metrics(result)

@@ -57,6 +57,10 @@ class RealtimeConfig(Frozen):
     switch_interval_ms: float | None = Field(
         default=0.5, gt=0.0, le=100.0, description="sys.setswitchinterval (None: 5 ms)"
     )
+    direct_callbacks: bool = Field(
+        default=True,
+        description="zenoh sinks on zenoh's RX thread (False: zenoh's indirect Python thread)",
+    )
     cpu_affinity: tuple[int, ...] | None = Field(
         default=None, description="pin the 1 kHz thread to these CPUs"
     )

@@ -111,7 +111,7 @@ def _setup_logging() -> None:
 async def run(cfg: OperatorConfig, *, ready: asyncio.Event | None = None) -> OperatorCore:
     """Run until SIGINT/SIGTERM, ``cfg.duration_s``, or an error in the loop; returns the core."""
     _setup_logging()
-    transport = ZenohTransport(cfg.zenoh)
+    transport = ZenohTransport(cfg.zenoh, direct_callbacks=cfg.realtime.direct_callbacks)
     viz: VizSink | None = None
     try:
         viz = VizSink(cfg.viz, cfg.session, recording_name=f"teleop {cfg.session} (operator)")
