@@ -53,3 +53,71 @@ def test_realtime_config_is_validated() -> None:
         validate(OperatorConfig, {"env_force": {"F_max_n": 0.1}})
     with pytest.raises(ConfigError, match=r"modes\.mode"):
         validate(OperatorConfig, {"modes": {"mode": "teleport"}})
+
+
+@pytest.mark.integration
+def test_daemon_against_a_standin_remote_writes_stats_and_a_recording(tmp_path) -> None:
+    """teleop-operator as a process over real Zenoh (loopback, fresh ports) against the
+    stand-in remote: it runs its loop, records the view into an .rrd and writes the stats."""
+    import json
+    import subprocess
+
+    from shared.testing import loopback_endpoints
+
+    endpoints = loopback_endpoints()
+    listen = [a for e in endpoints for a in ("--listen", e)]
+    connect = [a for e in endpoints for a in ("--connect", e)]
+    session = "daemon-test"
+    remote = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bench.standin_remote",
+            *listen,
+            "--session",
+            session,
+            "--duration-s",
+            "40",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert remote.stdout is not None
+        assert "ready" in remote.stdout.readline()
+        stats_path, rrd = tmp_path / "stats.json", tmp_path / "op.rrd"
+        op = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "operator_daemon.cli",
+                "run",
+                *connect,
+                "--session",
+                session,
+                "--duration-s",
+                "3",
+                "--stats-json",
+                str(stats_path),
+                "--viz",
+                "save",
+                "--viz-rrd",
+                str(rrd),
+                "--prediction",
+                "motion-law",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert op.returncode == 0, op.stderr[-2000:]
+        stats = json.loads(stats_path.read_text())
+        assert stats["period"]["steps"] > 1000
+        assert stats["twin"]["objects"] == 1 and stats["counters"]["motion_laws"] >= 1
+        assert stats["monitor"]["intervening"] is False and stats["modes"]["mode"] == "direct"
+        assert rrd.stat().st_size > 1000
+    finally:
+        remote.terminate()
+        remote.wait(timeout=10)
+        if remote.stdout is not None:
+            remote.stdout.close()
