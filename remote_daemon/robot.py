@@ -1,0 +1,368 @@
+"""The robot behind a small contract, and the simulated arm with a compliant marker.
+
+:class:`RobotDriver` is what the remote core talks to (connect, state, command, hold, resume,
+update, close). A real arm (e.g. an xArm through xarm-python-sdk: ``set_mode(1)`` servo mode
+and ``set_servo_cartesian`` at its own controller rate) implements the same methods; the
+controller never sees which one it has.
+
+:class:`SimRobot` is a kinematic simulation on :class:`remote_daemon.arm.ArmKinematics` (any
+URDF, default the xArm 6 of ``pybullet_data``):
+
+- Cartesian target → IK (seeded with the current joints, so no branch jumps) → joint rates
+  through a *kinematic limiter* (per-joint speed and acceleration limits, braking so a far
+  target is approached without overshoot), at ``controller_hz`` (default 250 Hz; 60 Hz works;
+  up to 1 kHz). Between controller ticks the joints move at the rate chosen at the last tick
+  (a joint-velocity servo), so :meth:`SimRobot.state` is continuous at 1 kHz.
+- Tracking: a target moving at constant speed would be reached one controller period late; the
+  simulator extrapolates the target by its rate over the last period (feed-forward), so a
+  steadily moving target is tracked with no lag (only its acceleration shows as error). The
+  limiter turns any remaining step into motion within the joint limits.
+- Compliant marker tool (~0.1 m, pointing down): :class:`CompliantMarker`. When the
+  uncompressed tip would be below the board surface the marker compresses along its axis;
+  force = k_tool · compression (capped at ``max_compression_m``; beyond it the marker is
+  bottomed out and the force stays at its cap). The board's true pose comes from a
+  :class:`ToolWorld` (the remote scene), so the measured tool force is the simulated sensor.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from pydantic import Field
+from scipy.spatial.transform import Rotation
+
+from remote_daemon.arm import DEFAULT_URDF, ArmKinematics
+from shared.config import Frozen
+from shared.errors import DeviceError
+
+Vec = NDArray[np.float64]
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+#: Tool pointing straight down (180° about x): the tool link's +z is world −z.
+TOOL_DOWN_XYZW: Quat = (1.0, 0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """The robot as measured: joints, tool-tip pose and velocity (world), tool wrench."""
+
+    now_ns: int
+    q: Vec
+    tool_position_m: Vec3
+    tool_orientation_xyzw: Quat
+    tool_velocity_m_s: Vec3
+    force_n: Vec3
+    torque_nm: Vec3
+    holding: bool
+    in_contact: bool = False
+
+
+class RobotDriver(ABC):
+    """The contract between the remote controller and a robot.
+
+    Targets are Cartesian tool-tip poses in the world frame (robot base at the origin); the
+    driver owns IK, its own controller rate and its limits. Every method takes the remote
+    clock ``now_ns`` where time matters; no method blocks for long.
+    """
+
+    @abstractmethod
+    def connect(self, now_ns: int) -> None:
+        """Open the connection / start the controller; the robot stays where it is."""
+
+    @abstractmethod
+    def state(self) -> RobotState:
+        """The latest measured state (cheap: called every 1 ms)."""
+
+    @abstractmethod
+    def command(self, position_m: ArrayLike, orientation_xyzw: ArrayLike, now_ns: int) -> None:
+        """Servo toward this tool pose (the latest command wins)."""
+
+    @abstractmethod
+    def hold(self, now_ns: int) -> None:
+        """Stop: commanded speed zero from now on, holding the current pose; commands are
+        ignored until :meth:`resume`."""
+
+    @abstractmethod
+    def resume(self, now_ns: int) -> None:
+        """Accept commands again (the caller re-anchors so the first command is no jump)."""
+
+    def update(self, now_ns: int) -> None:  # noqa: B027 - optional hook
+        """Called every core tick: a simulation advances to ``now_ns``; a real driver may
+        poll its feedback here (default: nothing)."""
+
+    @property
+    @abstractmethod
+    def holding(self) -> bool:
+        """True between :meth:`hold` and :meth:`resume`."""
+
+    @property
+    @abstractmethod
+    def control_period_ns(self) -> int:
+        """The robot controller's period."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop and release the robot. Idempotent."""
+
+
+# ----------------------------------------------------------------------------- marker
+
+
+class MarkerConfig(Frozen):
+    length_m: float = Field(default=0.1, gt=0.0, le=0.5, description="flange to tip")
+    radius_m: float = Field(default=0.01, gt=0.0, description="collision capsule radius")
+    stiffness_n_m: float = Field(default=1000.0, gt=0.0, description="k_tool")
+    max_compression_m: float = Field(default=0.01, gt=0.0, description="spring travel")
+
+
+class ToolWorld(Protocol):
+    """Where the drawing surface really is (the remote scene)."""
+
+    def board_surface(self, now_ns: int) -> tuple[Vec, Vec, Vec] | None:
+        """(centre position, 3×3 rotation, half extents) of the board, or None."""
+
+
+@dataclass(frozen=True, slots=True)
+class MarkerContact:
+    in_contact: bool
+    compression_m: float
+    force_n: Vec3  # on the tool, world frame (pushing it back along the axis)
+    tip_world_m: Vec3  # the (compressed) tip
+    tip_board_m: Vec3  # the tip in the board frame (z = surface height when in contact)
+    bottomed_out: bool = False
+
+
+class CompliantMarker:
+    """A spring-loaded marker: force = k · compression along its axis (module docstring)."""
+
+    def __init__(self, config: MarkerConfig) -> None:
+        self.config = config
+
+    def contact(
+        self,
+        tip_m: Vec,
+        axis: Vec,
+        board: tuple[Vec, Vec, Vec] | None,
+    ) -> MarkerContact:
+        """Contact of the uncompressed tip ``tip_m`` (``axis``: unit, flange → tip) with the
+        board surface (z = +half thickness in the board frame)."""
+        tip = (float(tip_m[0]), float(tip_m[1]), float(tip_m[2]))
+        if board is None:
+            return MarkerContact(False, 0.0, (0.0, 0.0, 0.0), tip, (math.nan,) * 3)
+        centre, rot, half = board
+        local = rot.T @ (tip_m - centre)
+        a_local = rot.T @ axis
+        depth = float(half[2] - local[2])  # below the surface along the normal
+        inside_xy = abs(local[0]) <= half[0] and abs(local[1]) <= half[1]
+        # below the surface but not through the board (a tip under the board is not contact)
+        if depth <= 0.0 or not inside_xy or depth > 2.0 * half[2] + self.config.max_compression_m:
+            lt = (float(local[0]), float(local[1]), float(local[2]))
+            return MarkerContact(False, 0.0, (0.0, 0.0, 0.0), tip, lt)
+        # compress along the axis until the tip is on the surface
+        az = float(a_local[2])
+        s = depth / -az if az < -1e-6 else depth
+        bottomed = s > self.config.max_compression_m
+        s_eff = min(s, self.config.max_compression_m)
+        contact_local = local - s * a_local
+        world = centre + rot @ contact_local
+        f = self.config.stiffness_n_m * s_eff
+        fv = -axis * f
+        return MarkerContact(
+            True,
+            s,
+            (float(fv[0]), float(fv[1]), float(fv[2])),
+            (float(world[0]), float(world[1]), float(world[2])),
+            (float(contact_local[0]), float(contact_local[1]), float(contact_local[2])),
+            bottomed,
+        )
+
+
+# ----------------------------------------------------------------------------- sim robot
+
+
+class SimRobotConfig(Frozen):
+    urdf: str = DEFAULT_URDF
+    controller_hz: float = Field(default=250.0, ge=10.0, le=1000.0)
+    joint_speed_limit_rad_s: float = Field(default=math.pi, gt=0.0)
+    joint_accel_limit_rad_s2: float = Field(default=20.0, gt=0.0)
+    feed_forward: bool = Field(
+        default=True, description="extrapolate the target by its rate over the last period"
+    )
+    initial_tool_position_m: tuple[float, float, float] = (0.35, 0.0, 0.20)
+    initial_tool_orientation_xyzw: tuple[float, float, float, float] = TOOL_DOWN_XYZW
+    marker: MarkerConfig = MarkerConfig()
+
+
+class SimRobot(RobotDriver):
+    """Kinematic xArm-like simulation (module docstring). ``world`` gives the board's true
+    pose for the marker contact (None: free space, no force)."""
+
+    def __init__(
+        self,
+        config: SimRobotConfig | None = None,
+        world: ToolWorld | None = None,
+        arm: ArmKinematics | None = None,
+    ) -> None:
+        self.config = cfg = config or SimRobotConfig()
+        self.arm = arm or ArmKinematics(
+            cfg.urdf, cfg.marker.length_m, tool_radius_m=cfg.marker.radius_m
+        )
+        self._own_arm = arm is None
+        self.world = world
+        self.marker = CompliantMarker(cfg.marker)
+        self._period_ns = round(1e9 / cfg.controller_hz)
+        self._dt_s = self._period_ns / 1e9
+        n = self.arm.n_dof
+        self._q = self.arm.ik(cfg.initial_tool_position_m, cfg.initial_tool_orientation_xyzw)
+        self._qd = np.zeros(n)
+        self._q_tick = self._q.copy()  # joints at the last controller tick
+        self._t_tick_ns: int | None = None
+        self._q_des_prev: Vec | None = None
+        self._target: tuple[Vec, Vec] | None = None
+        self._target_prev: tuple[Vec, Vec] | None = None
+        self._holding = False
+        self._hold_pose: tuple[Vec, Vec] | None = None
+        self._closed = False
+        self._now_ns = 0
+        self._state = self._measure(0)
+        self.ticks = 0
+        self.commanded_speed_m_s = 0.0  # Cartesian speed of the command the servo acts on
+        self.max_joint_step_rad = 0.0
+
+    # --------------------------------------------------------------- contract
+
+    @property
+    def control_period_ns(self) -> int:
+        return self._period_ns
+
+    @property
+    def holding(self) -> bool:
+        return self._holding
+
+    def connect(self, now_ns: int) -> None:
+        self._t_tick_ns = now_ns
+        self._now_ns = now_ns
+        self._state = self._measure(now_ns)
+
+    def state(self) -> RobotState:
+        return self._state
+
+    def command(self, position_m: ArrayLike, orientation_xyzw: ArrayLike, now_ns: int) -> None:
+        if self._closed:
+            raise DeviceError("SimRobot: command after close")
+        if self._holding:
+            return
+        pos = np.asarray(position_m, dtype=float).reshape(3)
+        quat = np.asarray(orientation_xyzw, dtype=float).reshape(4)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+            raise DeviceError(f"SimRobot: non-finite target {pos}, {quat}")
+        self._target = (pos, quat / np.linalg.norm(quat))
+
+    def hold(self, now_ns: int) -> None:
+        if self._holding:
+            return
+        self._holding = True
+        st = self._state
+        self._hold_pose = (
+            np.asarray(st.tool_position_m, dtype=float),
+            np.asarray(st.tool_orientation_xyzw, dtype=float),
+        )
+        self._target = self._hold_pose
+        self._target_prev = None  # no feed-forward while holding
+
+    def resume(self, now_ns: int) -> None:
+        self._holding = False
+        self._target_prev = None
+
+    def update(self, now_ns: int) -> None:
+        """Advance to ``now_ns``: controller ticks that are due, then the 1 kHz state."""
+        if self._t_tick_ns is None:
+            self.connect(now_ns)
+        assert self._t_tick_ns is not None
+        while now_ns >= self._t_tick_ns + self._period_ns:
+            self._t_tick_ns += self._period_ns
+            # joints reach the end of the last period at the rate chosen then
+            self._q = self.arm.clip(self._q_tick + self._qd * self._dt_s)
+            self._q_tick = self._q.copy()
+            self._control()
+        frac_s = (now_ns - self._t_tick_ns) / 1e9
+        self._q = self.arm.clip(self._q_tick + self._qd * frac_s)
+        self._now_ns = now_ns
+        self._state = self._measure(now_ns)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            if self._own_arm:
+                self.arm.close()
+
+    # --------------------------------------------------------------- internals
+
+    def _control(self) -> None:
+        """One controller tick: IK on the (extrapolated) target, then the joint limiter."""
+        self.ticks += 1
+        dt = self._dt_s
+        target = self._target
+        if target is None:
+            self._qd = np.zeros_like(self._qd)
+            self.commanded_speed_m_s = 0.0
+            return
+        pos, quat = target
+        prev = self._target_prev
+        speed = 0.0
+        if prev is not None:
+            speed = float(np.linalg.norm(pos - prev[0])) / dt
+        self.commanded_speed_m_s = speed
+        aim_pos, aim_quat = pos, quat
+        if self.config.feed_forward and prev is not None and not self._holding:
+            aim_pos = pos + (pos - prev[0])
+            rel = Rotation.from_quat(quat) * Rotation.from_quat(prev[1]).inv()
+            aim_quat = (rel * Rotation.from_quat(quat)).as_quat()
+        self._target_prev = (pos.copy(), quat.copy())
+        q_des = self.arm.ik(aim_pos, aim_quat, self._q)
+        self._qd = self._limit(q_des, self._q, self._qd, dt)
+        self.max_joint_step_rad = max(self.max_joint_step_rad, float(np.abs(self._qd).max() * dt))
+
+    def _limit(self, q_des: Vec, q: Vec, qd_prev: Vec, dt: float) -> Vec:
+        """Joint rates toward ``q_des`` within the speed and acceleration limits, braking so
+        the joints can stop at the target (v ≤ √(2·a·|e|))."""
+        vmax = self.config.joint_speed_limit_rad_s
+        amax = self.config.joint_accel_limit_rad_s2
+        err = q_des - q
+        v = err / dt
+        brake = np.sqrt(2.0 * amax * np.abs(err))
+        # the braking bound matters for large steps only: a step reachable this period passes
+        v = np.where(np.abs(err) <= np.abs(qd_prev) * dt + amax * dt * dt, v, np.clip(v, -brake, brake))
+        v = np.clip(v, qd_prev - amax * dt, qd_prev + amax * dt)
+        return np.asarray(np.clip(v, -vmax, vmax), dtype=float)
+
+    def _measure(self, now_ns: int) -> RobotState:
+        pos, quat = self.arm.fk(self._q)
+        rot = Rotation.from_quat(quat)
+        axis = rot.apply([0.0, 0.0, 1.0])  # flange → tip (the tool link's +z)
+        jac = self.arm.jacobian(self._q)
+        vel = jac[:3] @ self._qd
+        board = self.world.board_surface(now_ns) if self.world is not None else None
+        c = self.marker.contact(pos, axis, board)
+        self._contact = c
+        return RobotState(
+            now_ns,
+            self._q.copy(),
+            (float(pos[0]), float(pos[1]), float(pos[2])),
+            (float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])),
+            (float(vel[0]), float(vel[1]), float(vel[2])),
+            c.force_n,
+            (0.0, 0.0, 0.0),
+            self._holding,
+            c.in_contact,
+        )
+
+    @property
+    def marker_contact(self) -> MarkerContact:
+        """The marker's contact at the last :meth:`update`."""
+        return self._contact
