@@ -193,7 +193,7 @@ class SimRobotConfig(Frozen):
     feed_forward: bool = Field(
         default=True, description="extrapolate the target by its rate over the last period"
     )
-    initial_tool_position_m: tuple[float, float, float] = (0.35, 0.0, 0.20)
+    initial_tool_position_m: tuple[float, float, float] = (0.40, 0.0, 0.25)
     initial_tool_orientation_xyzw: tuple[float, float, float, float] = TOOL_DOWN_XYZW
     marker: MarkerConfig = MarkerConfig()
 
@@ -337,7 +337,9 @@ class SimRobot(RobotDriver):
         v = err / dt
         brake = np.sqrt(2.0 * amax * np.abs(err))
         # the braking bound matters for large steps only: a step reachable this period passes
-        v = np.where(np.abs(err) <= np.abs(qd_prev) * dt + amax * dt * dt, v, np.clip(v, -brake, brake))
+        v = np.where(
+            np.abs(err) <= np.abs(qd_prev) * dt + amax * dt * dt, v, np.clip(v, -brake, brake)
+        )
         v = np.clip(v, qd_prev - amax * dt, qd_prev + amax * dt)
         return np.asarray(np.clip(v, -vmax, vmax), dtype=float)
 

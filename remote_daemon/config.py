@@ -1,0 +1,55 @@
+"""The remote daemon's configuration (one frozen model, loaded from TOML + CLI overrides)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+
+from operator_daemon.config import RealtimeConfig
+from remote_daemon.mismatch import MismatchConfig
+from remote_daemon.monitor import MonitorConfig
+from remote_daemon.observer import ObserverConfig
+from remote_daemon.robot import TOOL_DOWN_XYZW, SimRobotConfig
+from shared.config import Frozen, ZenohConfig
+from shared.jitter import JitterConfig
+from shared.viz import VizConfig
+
+
+class RemoteOutputs(Frozen):
+    ink_csv: Path | None = None
+    stats_json: Path | None = None
+
+
+class RemoteConfig(Frozen):
+    """Everything ``teleop-remote run`` needs (units in the field names)."""
+
+    session: str = "default"
+    zenoh: ZenohConfig = ZenohConfig()
+    scene_file: Path | None = Field(
+        default=None, description="scene TOML (None: the shipped scenes/whiteboard.toml)"
+    )
+    robot: SimRobotConfig = SimRobotConfig()
+    mismatch: MismatchConfig = MismatchConfig()
+    # xArm 6 values found by the monitor's author (the published 0.05 is for another arm)
+    monitor: MonitorConfig = MonitorConfig(th_det=0.008, det_stop=0.001)
+    observer: ObserverConfig = ObserverConfig()
+    jitter: JitterConfig = JitterConfig(max_delay_ms=50.0)
+    watchdog_timeout_ms: float = Field(default=100.0, gt=0.0, le=10_000.0)
+    max_speed_m_s: float = Field(
+        default=0.25, gt=0.0, le=1.0, description="Cartesian rate limit of the command"
+    )
+    follow_orientation: bool = Field(
+        default=False, description="apply the operator's orientation on top of the tool's"
+    )
+    tool_orientation_xyzw: tuple[float, float, float, float] = TOOL_DOWN_XYZW
+    status_interval_ms: float = Field(default=100.0, gt=0.0)
+    heartbeat_interval_ms: float = Field(default=100.0, gt=0.0)
+    publish_velocities: bool = True
+    epoch: int | None = Field(default=None, ge=0, description="session epoch (None: random)")
+    loop_c_capacity: int = Field(default=100_000, ge=1)
+    viz_interval_ms: float = Field(default=20.0, gt=0.0)
+    duration_s: float | None = Field(default=None, gt=0.0)
+    outputs: RemoteOutputs = RemoteOutputs()
+    viz: VizConfig = VizConfig()
+    realtime: RealtimeConfig = RealtimeConfig()

@@ -1,0 +1,650 @@
+"""The remote core: one 1 ms step of the remote domain, in ``tick(now_ns)``.
+
+Per tick (architecture notes: no clock reads, no sleeping, no asyncio; ``now_ns`` is the
+remote's clock):
+
+1. first tick: the scene's motion laws start (epoch = ``now_ns``), the robot connects, a
+   ``SessionStart`` (with this run's ``epoch``, so a restarted remote is detected) and the
+   whole model (one ``ObjectAdded`` per object, reliable) are published; the snapshot bytes
+   are cached for the ``model_snapshot`` queryable (its handler only returns them);
+2. control inbox: ``ClockProbe`` → ``ClockReply`` (t2 = arrival on the remote clock, t3 =
+   now); heartbeats / session messages noted; undecodable or foreign-session → counted, dropped;
+3. operator kinematics: decode (``WireError`` → ``malformed_dropped``), session tag
+   (→ ``foreign_dropped``), jitter buffer; the newest released sample is the operator state;
+4. WATCHDOG: no valid operator sample has *arrived* for ``watchdog_timeout_ms`` → the robot
+   holds (the hold is commanded in the tick the timeout expires, so the commanded speed is zero
+   within the timeout + one tick ≤ one control period); a sample arriving afterwards resumes:
+   the command is re-anchored at the held pose and moves toward the new target no faster than
+   ``max_speed_m_s`` (the same Cartesian rate limit every command passes);
+5. world: true object poses from the scene's motion laws → observer ring (measurement delay,
+   noise) → S;
+6. at the robot's controller rate: imitation controller — :class:`MismatchMapper` with the
+   twin poses Ŝ carried in the operator sample and the latest S (``mismatch.enabled = False``:
+   the operator's pose directly) → Cartesian rate limit → :class:`StateMonitor` (twist from the
+   command relative to the current tool pose; obstacles = scene objects with ``obstacle =
+   true``, moved with the scene; **the board is never a monitor obstacle**: the marker must
+   touch it and its compliance bounds the force; a restricted zone that permits only the tool
+   is available through ``monitor.zones`` for other surfaces) → ``robot.command``;
+   loop C: for every observation the controller used, (true-motion time, use time);
+7. robot update (1 kHz), ink (marker contact points in the board frame, force), the remote
+   kinematic sample every tick (robot pose, measured force, observed objects, echo of the last
+   operator seq + hold µs, flags holding / monitor_intervening / in_contact);
+8. low rate by tick counting: ``Status`` (monitor counts per code name, min distance, |det|)
+   on ``Keys.remote_status`` every ``status_interval_ms``, heartbeats.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import secrets
+from collections import Counter
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from remote_daemon.arm import ArmKinematics
+from remote_daemon.config import RemoteConfig
+from remote_daemon.ink import InkRecorder
+from remote_daemon.mismatch import CollisionShape, MismatchMapper, MismatchResult, Pose
+from remote_daemon.monitor import MonitorResult, Obstacle, StateMonitor, StatusCode
+from remote_daemon.observer import Observation, Observer
+from remote_daemon.robot import RobotDriver, SimRobot
+from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
+from shared.errors import TransportError, WireError
+from shared.jitter import JitterBuffer, PushResult
+from shared.keys import Keys, session_tag
+from shared.loop import PeriodStats
+from shared.transport import DataClass, FifoInbox, RingInbox, Transport
+from shared.viz import VizSink
+from shared.wire.kinematic import (
+    ECHO_HOLD_MAX_US,
+    ObjectState,
+    OperatorSample,
+    RemoteSample,
+    decode_operator,
+    encode_remote,
+    kin_version,
+    next_seq,
+)
+from shared.wire.messages import (
+    ROLE_REMOTE,
+    ClockProbe,
+    ClockReply,
+    Heartbeat,
+    Primitive,
+    SessionStart,
+    SessionStop,
+    SnapshotRequest,
+    Status,
+    TriangleMesh,
+    decode_message,
+    encode_message,
+)
+
+MS = 1_000_000
+DOMAIN = "remote"
+
+
+class _SceneWorld:
+    """The board's true surface for the simulated marker (robot.ToolWorld)."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        bid = scene.board_id
+        self._half: np.ndarray | None = None
+        if bid is not None:
+            g = scene.objects[bid].geometry
+            if isinstance(g, Primitive) and g.half_extents_m is not None:
+                self._half = np.asarray(g.half_extents_m, dtype=float)
+
+    def board_surface(self, now_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        bid = self.scene.board_id
+        if bid is None or self._half is None:
+            return None
+        pos, quat = self.scene.pose_at(bid, now_ns)
+        return np.asarray(pos), Rotation.from_quat(quat).as_matrix(), self._half
+
+
+def collision_shape(geometry: Any) -> CollisionShape | None:
+    """The mismatch algorithm's shape of a wire geometry (None for planes)."""
+    if isinstance(geometry, TriangleMesh):
+        return CollisionShape.mesh(
+            geometry.vertices_array().astype(float), geometry.indices_array()
+        )
+    g: Primitive = geometry
+    if g.shape == "box" and g.half_extents_m is not None:
+        return CollisionShape.box([2.0 * h for h in g.half_extents_m])
+    if g.shape == "sphere" and g.radius_m is not None:
+        return CollisionShape.sphere(g.radius_m)
+    if g.shape == "cylinder" and g.radius_m is not None and g.height_m is not None:
+        return CollisionShape.cylinder(g.radius_m, g.height_m)
+    if g.shape == "capsule" and g.radius_m is not None and g.height_m is not None:
+        return CollisionShape.capsule(g.radius_m, g.height_m)
+    return None
+
+
+def monitor_obstacle(name: str, geometry: Any) -> Obstacle | None:
+    if isinstance(geometry, TriangleMesh):
+        return Obstacle.mesh(
+            name, geometry.vertices_array().astype(float), geometry.indices_array()
+        )
+    g: Primitive = geometry
+    if g.shape == "box" and g.half_extents_m is not None:
+        return Obstacle.box(name, [2.0 * h for h in g.half_extents_m])
+    if g.shape == "sphere" and g.radius_m is not None:
+        return Obstacle.sphere(name, g.radius_m)
+    if g.shape == "cylinder" and g.radius_m is not None and g.height_m is not None:
+        return Obstacle.cylinder(name, g.radius_m, g.height_m)
+    if g.shape == "capsule" and g.radius_m is not None and g.height_m is not None:
+        return Obstacle.capsule(name, g.radius_m, g.height_m)
+    return None
+
+
+class RemoteCore:
+    """The remote domain's core (module docstring).
+
+    ``robot``: any :class:`RobotDriver` (default a :class:`SimRobot` on the scene);
+    ``scene``: a validated scene (default ``cfg.scene_file`` or the shipped whiteboard scene).
+    """
+
+    def __init__(
+        self,
+        cfg: RemoteConfig,
+        transport: Transport,
+        *,
+        robot: RobotDriver | None = None,
+        viz: VizSink | None = None,
+        scene: SceneConfig | None = None,
+    ) -> None:
+        self.config = cfg
+        self.transport = transport
+        self.keys = Keys(cfg.session)
+        self.tag = session_tag(cfg.session)
+        self.scene = Scene(scene or load_scene(cfg.scene_file or DEFAULT_SCENE))
+        self._world = _SceneWorld(self.scene)
+        self.robot: RobotDriver = robot or SimRobot(cfg.robot, self._world)
+        arm = getattr(self.robot, "arm", None)
+        self._own_arm = not isinstance(arm, ArmKinematics)
+        self.arm: ArmKinematics = (
+            arm
+            if isinstance(arm, ArmKinematics)
+            else ArmKinematics(
+                cfg.robot.urdf, cfg.robot.marker.length_m, tool_radius_m=cfg.robot.marker.radius_m
+            )
+        )
+        self.mapper = MismatchMapper(config=cfg.mismatch)
+        self.monitor = StateMonitor(self.arm, cfg.monitor)
+        self._obstacles: dict[int, Obstacle] = {}
+        for oid, s in self.scene.objects.items():
+            shape = collision_shape(s.geometry)
+            if shape is not None:
+                self.mapper.set_shape(oid, shape)
+            if s.config.obstacle and not s.config.board:
+                obs = monitor_obstacle(s.config.name, s.geometry)
+                if obs is not None:
+                    self._obstacles[oid] = obs
+        self.monitor.set_obstacles(list(self._obstacles.values()))
+        self.observer = Observer(cfg.observer)
+        self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
+        self.ink = InkRecorder()
+        self.viz = viz if viz is not None and viz.enabled else None
+        self.period_stats: PeriodStats | None = None  # set by the shell
+        self.epoch = cfg.epoch if cfg.epoch is not None else secrets.randbits(62)
+        # inboxes and publishers
+        self._kin = RingInbox(maxlen=256)
+        self._ctl_in = FifoInbox()
+        self._subs = [
+            transport.subscribe(self.keys.operator_kinematics, self._kin),
+            transport.subscribe(self.keys.operator_control, self._ctl_in),
+            transport.queryable(self.keys.model_snapshot, self._serve_snapshot),
+        ]
+        self._pub_kin = transport.publisher(self.keys.remote_kinematics, DataClass.KINEMATIC)
+        self._pub_model = transport.publisher(self.keys.model_updates, DataClass.MODEL)
+        self._pub_ctl = transport.publisher(self.keys.remote_control, DataClass.CONTROL)
+        self._pub_status = transport.publisher(self.keys.remote_status, DataClass.CONTROL)
+        self._snapshot_bytes = encode_message(self.scene.snapshot())
+        # state
+        self._started_ns: int | None = None
+        self._seq = 0
+        self._hb_seq = 0
+        self._ticks = 0
+        self._shift_ns = 0
+        self._op: OperatorSample | None = None
+        self._last_arrival_ns: int | None = None
+        self._echo_seq: int | None = None
+        self._echo_recv_ns = 0
+        self._next_control_ns: int | None = None
+        self._cmd_pos: np.ndarray | None = None
+        self._cmd_quat: np.ndarray | None = None
+        self.holding = False
+        self.watchdog_trips = 0
+        self.watchdog_hold_ns: int | None = None
+        self.intervening = False
+        self._last_monitor: MonitorResult | None = None
+        self.last_mismatch: MismatchResult | None = None
+        self._observed: dict[int, Observation] = {}
+        self._loop_c = np.zeros((cfg.loop_c_capacity, 2), dtype=np.int64)
+        self._loop_c_n = 0
+        self._loop_c_total = 0
+        self.monitor_counts: Counter[str] = Counter()
+        self._prev_tick_ns: int | None = None
+        self._period_max_ns = 0
+        self.max_command_step_m = 0.0
+        self.counters: dict[str, int] = dict.fromkeys(
+            (
+                "ticks",
+                "malformed_dropped",
+                "foreign_dropped",
+                "operator_samples",
+                "late",
+                "lost",
+                "concealed",
+                "duplicates",
+                "published",
+                "model_published",
+                "snapshots_served",
+                "clock_probes",
+                "heartbeats_sent",
+                "heartbeats_received",
+                "status_sent",
+                "control_ticks",
+                "commands",
+                "watchdog_holds",
+                "watchdog_resumes",
+                "monitor_interventions",
+                "ink_points",
+            ),
+            0,
+        )
+
+    # -- queryable (transport thread: only returns cached bytes) ---------------------------
+
+    def _serve_snapshot(self, payload: bytes) -> bytes | None:
+        self.counters["snapshots_served"] += 1
+        try:
+            req = decode_message(payload)
+        except WireError:
+            self.counters["malformed_dropped"] += 1
+            return self._snapshot_bytes
+        if not isinstance(req, SnapshotRequest):
+            self.counters["malformed_dropped"] += 1
+        return self._snapshot_bytes
+
+    # -- the tick --------------------------------------------------------------------------
+
+    def tick(self, now_ns: int) -> None:
+        c = self.counters
+        c["ticks"] += 1
+        self._ticks += 1
+        self._shift_ns = now_ns - self.transport.now_ns()
+        if self._started_ns is None:
+            self._start(now_ns)
+        prev = self._prev_tick_ns
+        if prev is not None and now_ns - prev > self._period_max_ns:
+            self._period_max_ns = now_ns - prev
+        self._prev_tick_ns = now_ns
+        self._drain_control(now_ns)
+        self._drain_kinematics(now_ns)
+        self._watchdog(now_ns)
+        self._world_step(now_ns)
+        assert self._next_control_ns is not None
+        if now_ns >= self._next_control_ns:
+            period = self.robot.control_period_ns
+            self._next_control_ns += period * max(1, (now_ns - self._next_control_ns) // period + 1)
+            self._control(now_ns, period / 1e9)
+        self.robot.update(now_ns)
+        self._ink(now_ns)
+        self._publish(now_ns)
+        if self._ticks % max(1, round(self.config.status_interval_ms)) == 0:
+            self._publish_status(now_ns)
+        if self._ticks % max(1, round(self.config.heartbeat_interval_ms)) == 0:
+            self._heartbeat(now_ns)
+        if self.viz is not None and self._ticks % max(1, round(self.config.viz_interval_ms)) == 0:
+            self._viz(now_ns)
+
+    def _start(self, now_ns: int) -> None:
+        self._started_ns = now_ns
+        self.scene.start(now_ns)
+        self._snapshot_bytes = encode_message(self.scene.snapshot())
+        self.robot.connect(now_ns)
+        self._next_control_ns = now_ns
+        self._pub_ctl.put(
+            encode_message(SessionStart(self.config.session, ROLE_REMOTE, self.epoch))
+        )
+        for msg in self.scene.model_messages():
+            self._pub_model.put(encode_message(msg))
+            self.counters["model_published"] += 1
+        if self.viz is not None:
+            for oid, s in self.scene.objects.items():
+                self.viz.object_geometry(DOMAIN, oid, s.geometry, now_ns)
+
+    def _drain_control(self, now_ns: int) -> None:
+        for rec in self._ctl_in.drain():
+            try:
+                msg = decode_message(rec.payload)
+            except WireError:
+                self.counters["malformed_dropped"] += 1
+                continue
+            if isinstance(msg, ClockProbe):
+                self.counters["clock_probes"] += 1
+                t2 = rec.arrival_ns + self._shift_ns
+                self._pub_ctl.put(
+                    encode_message(ClockReply(msg.probe_id, msg.t1_ns, min(t2, now_ns), now_ns))
+                )
+            elif isinstance(msg, (SessionStart, SessionStop)):
+                if msg.session != self.config.session:
+                    self.counters["foreign_dropped"] += 1
+            elif isinstance(msg, Heartbeat):
+                self.counters["heartbeats_received"] += 1
+            else:
+                self.counters["malformed_dropped"] += 1
+
+    def _drain_kinematics(self, now_ns: int) -> None:
+        c = self.counters
+        for rec in self._kin.drain():
+            try:
+                s = decode_operator(rec.payload)
+            except WireError:
+                c["malformed_dropped"] += 1
+                continue
+            if s.session_tag != self.tag:
+                c["foreign_dropped"] += 1
+                continue
+            c["operator_samples"] += 1
+            arrival = rec.arrival_ns + self._shift_ns
+            self._last_arrival_ns = arrival
+            self._echo_seq = s.seq
+            self._echo_recv_ns = arrival
+            res = self.jitter.push(s.seq, s.send_ns, arrival, s)
+            if res is PushResult.LATE:
+                c["late"] += 1
+            elif res is PushResult.DUPLICATE:
+                c["duplicates"] += 1
+        while True:
+            rel = self.jitter.pop(now_ns)
+            if rel is None:
+                break
+            if rel.reason == "lost":
+                c["lost"] += 1
+            if rel.item is None:
+                c["concealed"] += 1
+                continue  # hold the last sample (the controller low-passes anyway)
+            self._op = rel.item
+
+    def _watchdog(self, now_ns: int) -> None:
+        last = self._last_arrival_ns
+        if last is None:
+            return
+        timed_out = now_ns - last >= self.config.watchdog_timeout_ms * MS
+        if timed_out and not self.holding:
+            self.holding = True
+            self.watchdog_trips += 1
+            self.watchdog_hold_ns = now_ns
+            self.counters["watchdog_holds"] += 1
+            self.robot.hold(now_ns)
+            if self.viz is not None:
+                self.viz.event(DOMAIN, "watchdog: operator silent, robot holding", now_ns, "WARN")
+        elif not timed_out and self.holding:
+            self.holding = False
+            self.counters["watchdog_resumes"] += 1
+            self.robot.resume(now_ns)
+            st = self.robot.state()  # re-anchor: the command restarts at the held pose
+            self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
+            self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
+            self.jitter.reset()
+            self._op = None
+            if self.viz is not None:
+                self.viz.event(DOMAIN, "watchdog: operator back, following", now_ns)
+
+    def _world_step(self, now_ns: int) -> None:
+        poses = {oid: self.scene.pose_at(oid, now_ns) for oid in self.scene.objects}
+        self.observer.record(now_ns, poses)
+        self._observed = self.observer.observe(now_ns)
+        for oid, obs in self._observed.items():
+            o = self._obstacles.get(oid)
+            if o is not None and self.scene.moving(oid):
+                o.move(obs.position_m, obs.orientation_xyzw)
+
+    def _control(self, now_ns: int, dt_s: float) -> None:
+        c = self.counters
+        c["control_ticks"] += 1
+        op = self._op
+        if op is None or self.holding:
+            return
+        cfg = self.config
+        # operator orientation → tool orientation
+        tool_q = Rotation.from_quat(cfg.tool_orientation_xyzw)
+        q_in = (
+            (Rotation.from_quat(op.ee_orientation_xyzw) * tool_q)
+            if cfg.follow_orientation
+            else tool_q
+        )
+        twin = {o.object_id: Pose(o.position_m, o.orientation_xyzw) for o in op.objects}
+        real: dict[int, Pose] = {}
+        for oid in twin:
+            obs = self._observed.get(oid)
+            if obs is not None:
+                real[oid] = Pose(obs.position_m, obs.orientation_xyzw)
+        res = self.mapper.target(op.ee_position_m, q_in.as_quat(), twin, real)
+        self.last_mismatch = res
+        for oid in real:
+            if self.scene.moving(oid):
+                self._record_loop_c(self._observed[oid].true_ns, now_ns)
+        target = np.asarray(res.position_m, dtype=float)
+        quat = np.asarray(res.orientation_xyzw, dtype=float)
+        # Cartesian rate limit (also the re-anchoring after a watchdog hold)
+        st = self.robot.state()
+        if self._cmd_pos is None:
+            self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
+            self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
+        step = target - self._cmd_pos
+        max_step = cfg.max_speed_m_s * dt_s
+        n = float(np.linalg.norm(step))
+        if n > max_step:
+            step *= max_step / n
+        cmd = self._cmd_pos + step
+        # state monitor on the commanded twist (the command's own rate over this period)
+        if cfg.monitor.enabled:
+            prev_pos = self._cmd_pos
+            prev_r = Rotation.from_quat(self._cmd_quat if self._cmd_quat is not None else quat)
+            lin = (cmd - prev_pos) / dt_s
+            ang = (Rotation.from_quat(quat) * prev_r.inv()).as_rotvec() / dt_s
+            mres = self.monitor.update(st.q, np.concatenate([lin, ang]), dt_s)
+            self._last_monitor = mres
+            acted = [code for code in mres.codes if code is not StatusCode.NO_WARNING]
+            for code in acted:
+                self.monitor_counts[code.name] += 1
+            intervening = bool(acted)
+            if intervening and not self.intervening:
+                c["monitor_interventions"] += 1
+            self.intervening = intervening
+            if intervening:
+                cmd = prev_pos + mres.twist[:3] * dt_s
+                quat = (Rotation.from_rotvec(mres.twist[3:] * dt_s) * prev_r).as_quat()
+        self.max_command_step_m = max(
+            self.max_command_step_m, float(np.linalg.norm(cmd - self._cmd_pos))
+        )
+        self._cmd_pos = cmd
+        self._cmd_quat = quat
+        self.robot.command(cmd, quat, now_ns)
+        c["commands"] += 1
+
+    def _record_loop_c(self, true_ns: int, use_ns: int) -> None:
+        cap = len(self._loop_c)
+        self._loop_c[self._loop_c_total % cap] = (true_ns, use_ns)
+        self._loop_c_total += 1
+        self._loop_c_n = min(self._loop_c_n + 1, cap)
+
+    def _ink(self, now_ns: int) -> None:
+        contact = getattr(self.robot, "marker_contact", None)
+        if contact is None or not contact.in_contact:
+            return
+        f = contact.force_n
+        self.ink.add(
+            now_ns / 1e9,
+            contact.tip_board_m[0],
+            contact.tip_board_m[1],
+            math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
+        )
+        self.counters["ink_points"] += 1
+        if self.viz is not None:
+            self.viz.ink(DOMAIN, contact.tip_world_m, now_ns, self.scene.board_id)
+
+    def _publish(self, now_ns: int) -> None:
+        st = self.robot.state()
+        vel = self.config.publish_velocities
+        objs = []
+        for oid, obs in self._observed.items():
+            s = self.scene.objects[oid]
+            objs.append(
+                ObjectState(
+                    oid,
+                    kin_version(s.version),
+                    obs.position_m,
+                    obs.orientation_xyzw,
+                    obs.velocity_m_s if vel else None,
+                )
+            )
+        hold_us = 0
+        if self._echo_seq is not None:
+            hold_us = min(ECHO_HOLD_MAX_US, max(0, (now_ns - self._echo_recv_ns) // 1000))
+        force = self.observer.measure_force(st.force_n)
+        sample = RemoteSample(
+            self.tag,
+            self._seq,
+            now_ns,
+            self._echo_seq,
+            int(hold_us),
+            st.tool_position_m,
+            st.tool_orientation_xyzw,
+            force,
+            None,
+            st.tool_velocity_m_s if vel else None,
+            tuple(objs),
+            holding=self.holding,
+            monitor_intervening=self.intervening,
+            in_contact=st.in_contact,
+        )
+        self._pub_kin.put(encode_remote(sample))
+        self._seq = next_seq(self._seq)
+        self.counters["published"] += 1
+
+    def _publish_status(self, now_ns: int) -> None:
+        m = self._last_monitor
+        values: dict[str, float] = {}
+        if m is not None:
+            if math.isfinite(m.min_distance_m):
+                values["min_distance_m"] = float(m.min_distance_m)
+            values["abs_det"] = float(m.abs_det)
+            values["speed_scale"] = float(m.speed_scale)
+        values["loop_period_max_ms"] = self._period_max_ns / 1e6
+        self._period_max_ns = 0
+        text = (
+            "holding (watchdog)"
+            if self.holding
+            else ("monitor intervening" if self.intervening else "")
+        )
+        self._pub_status.put(
+            encode_message(Status(ROLE_REMOTE, now_ns, dict(self.monitor_counts), values, text))
+        )
+        self.counters["status_sent"] += 1
+
+    def _heartbeat(self, now_ns: int) -> None:
+        state = "holding" if self.holding else ("following" if self._op is not None else "waiting")
+        self._pub_ctl.put(encode_message(Heartbeat(ROLE_REMOTE, self._hb_seq, now_ns, state)))
+        self._hb_seq = (self._hb_seq + 1) & 0xFFFFFFFF
+        self.counters["heartbeats_sent"] += 1
+
+    def _viz(self, now_ns: int) -> None:
+        viz = self.viz
+        assert viz is not None
+        for oid, obs in self._observed.items():
+            viz.object_pose(
+                DOMAIN,
+                oid,
+                self.scene.objects[oid].config.name,
+                obs.position_m,
+                obs.orientation_xyzw,
+                now_ns,
+            )
+        st = self.robot.state()
+        viz.point("remote/tool", st.tool_position_m, now_ns)
+        viz.arrow("remote/force", st.tool_position_m, tuple(0.02 * f for f in st.force_n), now_ns)  # type: ignore[arg-type]
+        viz.scalar("remote/force_n", math.sqrt(sum(f * f for f in st.force_n)), now_ns)
+        if self.last_mismatch is not None:
+            viz.scalar(
+                "remote/mismatch_shift_mm",
+                float(np.linalg.norm(self.last_mismatch.shift_m)) * 1e3,
+                now_ns,
+            )
+
+    # -- results ---------------------------------------------------------------------------
+
+    def loop_c_ns(self) -> np.ndarray:
+        """(n, 2) int64 rows (true-motion ns, controller-use ns), oldest first."""
+        n, cap, total = self._loop_c_n, len(self._loop_c), self._loop_c_total
+        if total <= cap:
+            return self._loop_c[:n].copy()
+        k = total % cap
+        return np.concatenate([self._loop_c[k:], self._loop_c[:k]])
+
+    def stats(self) -> dict[str, Any]:
+        js = self.jitter.stats()
+        lc = self.loop_c_ns()
+        lat_ms = (lc[:, 1] - lc[:, 0]) / 1e6 if len(lc) else np.zeros(0)
+        out: dict[str, Any] = {
+            "counters": dict(self.counters),
+            "epoch": self.epoch,
+            "jitter": {
+                "depth": js.depth,
+                "target_delay_ms": js.target_delay_ns / 1e6,
+                "effective_delay_ms": js.effective_delay_ns / 1e6,
+                "released": js.released,
+                "concealed": js.concealed,
+                "lost": js.lost,
+                "late": js.late,
+                "duplicate": js.duplicate,
+                "resyncs": js.resyncs,
+            },
+            "watchdog": {
+                "holding": self.holding,
+                "trips": self.watchdog_trips,
+                "timeout_ms": self.config.watchdog_timeout_ms,
+                "last_hold_ns": self.watchdog_hold_ns,
+            },
+            "monitor": {
+                "enabled": self.config.monitor.enabled,
+                "intervening": self.intervening,
+                "counts": dict(self.monitor_counts),
+            },
+            "mismatch": {"enabled": self.config.mismatch.enabled},
+            "ink_points": len(self.ink),
+            "max_command_step_m": self.max_command_step_m,
+            "loop_c_ms": {
+                "count": len(lat_ms),
+                "mean": float(lat_ms.mean()) if len(lat_ms) else None,
+                "p99": float(np.percentile(lat_ms, 99)) if len(lat_ms) else None,
+            },
+            "controller_hz": 1e9 / self.robot.control_period_ns,
+        }
+        if self.period_stats is not None:
+            s = self.period_stats.summary()
+            out["period"] = {
+                k: getattr(s, k)
+                for k in s.__dataclass_fields__  # type: ignore[attr-defined]
+            }
+        return out
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
+        self._subs.clear()
+        with contextlib.suppress(TransportError):  # the transport may be closed already
+            self._pub_ctl.put(
+                encode_message(SessionStop(self.config.session, ROLE_REMOTE, "shutdown"))
+            )
+        self.robot.close()
+        if self._own_arm:
+            self.arm.close()

@@ -1,0 +1,232 @@
+"""RemoteCore through the in-memory transport: drawing accuracy with and without the
+mismatch algorithm, the watchdog, malformed/foreign messages, snapshot, clock replies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.scoring import score_drawing
+from operator_daemon.patterns import PatternConfig, square_circle_strokes
+from remote_daemon.config import RemoteConfig
+from remote_daemon.core import RemoteCore
+from shared.keys import Keys, session_tag
+from shared.transport import DataClass, FifoInbox, RingInbox
+from shared.wire.kinematic import ObjectState, OperatorSample, decode_remote, encode_operator
+from shared.wire.messages import (
+    ClockProbe,
+    ClockReply,
+    ObjectAdded,
+    SceneSnapshot,
+    SessionStart,
+    SnapshotRequest,
+    Status,
+    decode_message,
+    encode_message,
+)
+from tests.remote_fakes import MS, ScriptedOperator, network
+
+SESSION = "rt"
+OFFSET_NS = 7_000_000_000  # the remote clock runs 7 s ahead of the network's
+
+
+def make(delay_ms: float = 0.0, **cfg: object) -> tuple[object, RemoteCore]:
+    net = network(delay_ms)
+    base: dict[str, object] = {
+        "session": SESSION,
+        "epoch": 42,
+        "jitter": {"mode": "fixed", "fixed_delay_ms": 2.0},
+    }
+    base.update(cfg)
+    core = RemoteCore(RemoteConfig.model_validate(base), net.node("remote"))
+    return net, core
+
+
+def draw(algorithm: bool) -> tuple[dict[str, float], RemoteCore]:
+    net, core = make(100.0, mismatch={"enabled": algorithm})
+    pattern = PatternConfig(drawing_speed_m_s=0.1)
+    op = ScriptedOperator(net.node("operator"), SESSION, core, pattern, 100.0, OFFSET_NS)  # type: ignore[attr-defined]
+    ticks = int((op.pattern.duration_s + 0.4) * 1000)
+    for k in range(ticks):
+        t = k * MS
+        net.deliver_due(t)  # type: ignore[attr-defined]
+        op.tick(t)
+        core.tick(t + OFFSET_NS)
+    nominal = np.array([p for s in square_circle_strokes(0.10) for p in s])
+    score = score_drawing(core.ink.xy(), np.array(op.virtual), nominal, core.ink.force_n)
+    core.close()
+    return score.as_dict(), core
+
+
+@pytest.mark.timeout(120)
+def test_drawing_on_moving_board_with_100ms_delay() -> None:
+    """Board sliding at 0.05 m/s and tilting 5°; 100 ms one-way delay; twin = S(t − τ):
+    with the algorithm the real ink (real board frame) lies on the virtual ink (twin board
+    frame) within 1 mm on average, and ≥ 5× closer than without it."""
+    on, core_on = draw(True)
+    off, _ = draw(False)
+    print("with", on, "\nwithout", off)
+    assert on["mean_error_mm"] <= 1.0
+    assert off["mean_error_mm"] >= 5.0 * on["mean_error_mm"]
+    assert on["coverage_2mm_pct"] > 90.0
+    assert 0.5 < on["force_mean_n"] < 5.0  # k_tool · press depth ≈ 1000 · 0.002
+    st = core_on.stats()
+    assert st["counters"]["malformed_dropped"] == 0
+    assert st["loop_c_ms"]["count"] > 0
+    assert st["loop_c_ms"]["mean"] == pytest.approx(0.0, abs=1.0)  # no measurement delay
+
+
+def _operator_sample(
+    seq: int,
+    now_ns: int,
+    pos: tuple[float, float, float],
+    tag: int,
+    objects: tuple[ObjectState, ...] = (),
+) -> bytes:
+    return encode_operator(
+        OperatorSample(
+            tag,
+            seq,
+            now_ns,
+            pos,
+            (0.0, 0.0, 0.0, 1.0),
+            (0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0),
+            objects=objects,
+        )
+    )
+
+
+def test_watchdog_holds_then_resumes_without_a_jump() -> None:
+    net, core = make(0.0, watchdog_timeout_ms=50.0, robot={"controller_hz": 250.0})
+    pub = net.node("op").publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)  # type: ignore[attr-defined]
+    tag = session_tag(SESSION)
+    robot = core.robot
+    period_ms = robot.control_period_ns / MS
+    seq = 0
+    t = 0
+    # follow a target moving at 0.05 m/s for 1 s
+    for k in range(1000):
+        t = k * MS
+        y = 0.05 * k / 1000
+        pub.put(_operator_sample(seq, t, (0.40, y, 0.25), tag))
+        seq += 1
+        net.deliver_due(t)  # type: ignore[attr-defined]
+        core.tick(t)
+    assert not core.holding and robot.commanded_speed_m_s > 0.03  # type: ignore[attr-defined]
+    last_sample_ns = t
+    # silence: commanded speed zero within timeout + one control period
+    held_at = None
+    for k in range(1000, 1400):
+        t = k * MS
+        net.deliver_due(t)  # type: ignore[attr-defined]
+        core.tick(t)
+        if held_at is None and core.holding:
+            held_at = t
+        if t >= last_sample_ns + (50.0 + period_ms) * MS + MS:
+            assert robot.commanded_speed_m_s == 0.0  # type: ignore[attr-defined]
+    assert held_at is not None and held_at - last_sample_ns <= 50 * MS + MS
+    assert core.stats()["watchdog"]["trips"] == 1
+    held = np.array(robot.state().tool_position_m)
+    # the operator comes back 5 cm further: no commanded step above the speed limit
+    core.max_command_step_m = 0.0
+    for k in range(1400, 2400):
+        t = k * MS
+        pub.put(_operator_sample(seq, t, (0.40, 0.10, 0.25), tag))
+        seq += 1
+        net.deliver_due(t)  # type: ignore[attr-defined]
+        core.tick(t)
+    assert not core.holding and core.counters["watchdog_resumes"] == 1
+    dt_s = robot.control_period_ns / 1e9
+    assert core.max_command_step_m <= core.config.max_speed_m_s * dt_s + 1e-9
+    final = np.array(robot.state().tool_position_m)
+    assert np.linalg.norm(final - [0.40, 0.10, 0.25]) < 1e-3  # converged to the target
+    assert np.linalg.norm(held - [0.40, 0.05, 0.25]) < 0.01
+    core.close()
+
+
+def test_malformed_and_foreign_messages_are_counted_and_dropped() -> None:
+    net, core = make(0.0)
+    keys = Keys(SESSION)
+    node = net.node("op")  # type: ignore[attr-defined]
+    kin = node.publisher(keys.operator_kinematics, DataClass.KINEMATIC)
+    ctl = node.publisher(keys.operator_control, DataClass.CONTROL)
+    rx = RingInbox(maxlen=4096)
+    node.subscribe(keys.remote_kinematics, rx)
+    for k in range(50):
+        t = k * MS
+        kin.put(b"\x00garbage")
+        kin.put(_operator_sample(k, t, (0.4, 0.0, 0.25), session_tag("other-session")))
+        kin.put(_operator_sample(k, t, (0.4, 0.0, 0.25), session_tag(SESSION)))
+        ctl.put(b"\xc1not msgpack")
+        ctl.put(encode_message(SessionStart("other-session", "operator", 1)))
+        net.deliver_due(t)  # type: ignore[attr-defined]
+        core.tick(t)
+    net.deliver_due(50 * MS)  # type: ignore[attr-defined]
+    c = core.counters
+    assert c["malformed_dropped"] == 100
+    assert c["foreign_dropped"] == 100
+    assert c["operator_samples"] == 50
+    assert c["ticks"] == 50 and len(rx.drain()) == 50  # kept publishing every tick
+    core.close()
+
+
+def test_snapshot_model_clock_status_and_echo() -> None:
+    net, core = make(0.0, status_interval_ms=10.0)
+    keys = Keys(SESSION)
+    node = net.node("op")  # type: ignore[attr-defined]
+    model, ctl_in, status = FifoInbox(), FifoInbox(), FifoInbox()
+    kin_in = RingInbox(maxlen=64)
+    node.subscribe(keys.model_updates, model)
+    node.subscribe(keys.remote_control, ctl_in)
+    node.subscribe(keys.remote_status, status)
+    node.subscribe(keys.remote_kinematics, kin_in)
+    ctl = node.publisher(keys.operator_control, DataClass.CONTROL)
+    kin = node.publisher(keys.operator_kinematics, DataClass.KINEMATIC)
+    replies: list[list[bytes]] = []
+    for k in range(30):
+        t = k * MS
+        if k == 5:
+            node.request(keys.model_snapshot, encode_message(SnapshotRequest(None)), replies.append)
+            ctl.put(encode_message(ClockProbe(7, t)))
+        if k == 6:
+            kin.put(_operator_sample(123, t, (0.4, 0.0, 0.25), session_tag(SESSION)))
+        net.deliver_due(t)  # type: ignore[attr-defined]
+        core.tick(t + OFFSET_NS)
+    added = [decode_message(r.payload) for r in model.drain()]
+    assert {a.name for a in added if isinstance(a, ObjectAdded)} == {"table", "whiteboard"}
+    board = next(a for a in added if isinstance(a, ObjectAdded) and a.name == "whiteboard")
+    assert board.motion is not None and board.motion["epoch_ns"] == OFFSET_NS
+    assert replies and isinstance(decode_message(replies[0][0]), SceneSnapshot)
+    ctl_msgs = [decode_message(r.payload) for r in ctl_in.drain()]
+    start = [m for m in ctl_msgs if isinstance(m, SessionStart)]
+    assert start and start[0].epoch == 42 and start[0].role == "remote"
+    reply = next(m for m in ctl_msgs if isinstance(m, ClockReply))
+    # sent before the network clock reached 5 ms: arrival 4 ms, on the remote clock
+    assert reply.probe_id == 7 and reply.t2_ns == 4 * MS + OFFSET_NS and reply.t3_ns >= reply.t2_ns
+    sts = [decode_message(r.payload) for r in status.drain()]
+    assert sts and all(isinstance(s, Status) and s.role == "remote" for s in sts)
+    last = decode_remote(kin_in.drain()[-1].payload)
+    assert last.echo_seq == 123 and last.echo_hold_us > 0
+    assert {o.object_id for o in last.objects} == {1, 2}
+    core.close()
+
+
+def test_60hz_controller_and_measurement_delay() -> None:
+    """The controller also runs at 60 Hz; a measurement delay shows in loop C."""
+    net, core = make(0.0, robot={"controller_hz": 60.0}, observer={"measurement_delay_ms": 20.0})
+    pub = net.node("op").publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)  # type: ignore[attr-defined]
+    for k in range(600):
+        t = k * MS
+        board = ObjectState(2, 1, *core.scene.pose_at(2, t))
+        pub.put(
+            _operator_sample(k, t, (0.40, 0.03 * k / 600, 0.25), session_tag(SESSION), (board,))
+        )
+        net.deliver_due(t)  # type: ignore[attr-defined]
+        core.tick(t)
+    st = core.stats()
+    assert st["controller_hz"] == pytest.approx(60.0, rel=0.01)
+    assert st["loop_c_ms"]["mean"] == pytest.approx(20.0, abs=1.0)
+    pos = np.array(core.robot.state().tool_position_m)
+    assert np.linalg.norm(pos - [0.40, 0.03 * 599 / 600, 0.25]) < 2e-3
+    core.close()
