@@ -1,0 +1,143 @@
+"""``teleop-remote``: the remote daemon's command line (a thin layer over daemon.run)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from remote_daemon import daemon
+from remote_daemon.config import RemoteConfig
+from remote_daemon.scene import Scene, load_scene
+from shared.cli import (
+    ConfigFileOpt,
+    ConnectOpt,
+    ListenOpt,
+    ModeOpt,
+    SessionOpt,
+    ZenohConfigOpt,
+    cli_errors,
+    zenoh_overrides,
+)
+from shared.config import load
+
+app = typer.Typer(
+    name="teleop-remote",
+    help="Remote daemon: simulated robot with a compliant marker, moving scene, observer, "
+    "imitation controller with the demonstration-mismatch algorithm and the state monitor, "
+    "over Zenoh.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+
+
+@app.callback()
+def _root() -> None:
+    """Remote daemon of the model-mediated teleoperation system."""
+
+
+@app.command()
+def run(
+    config: ConfigFileOpt = None,
+    mode: ModeOpt = None,
+    connect: ConnectOpt = None,
+    listen: ListenOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
+    session: SessionOpt = None,
+    duration_s: Annotated[
+        float | None, typer.Option("--duration-s", help="Stop after this many seconds.")
+    ] = None,
+    scene: Annotated[
+        Path | None,
+        typer.Option("--scene", help="Scene TOML (default: the shipped whiteboard scene)."),
+    ] = None,
+    ink_csv: Annotated[
+        Path | None,
+        typer.Option("--ink-csv", help="Write the real ink (board frame, force) here at the end."),
+    ] = None,
+    stats_json: Annotated[
+        Path | None,
+        typer.Option("--stats-json", help="Write counters, jitter, watchdog, monitor stats here."),
+    ] = None,
+    no_algorithm: Annotated[
+        bool,
+        typer.Option(
+            "--no-algorithm",
+            help="Switch the mismatch algorithm off: the robot follows the operator directly.",
+        ),
+    ] = False,
+    measurement_delay_ms: Annotated[
+        float | None,
+        typer.Option("--measurement-delay-ms", help="Observer latency of the object poses S."),
+    ] = None,
+    controller_hz: Annotated[
+        float | None,
+        typer.Option("--controller-hz", help="Robot controller rate (10-1000 Hz, default 250)."),
+    ] = None,
+    no_monitor: Annotated[
+        bool, typer.Option("--no-monitor", help="Switch the state monitor off.")
+    ] = False,
+    viz: Annotated[
+        str | None,
+        typer.Option(
+            "--viz",
+            help="Rerun view: none, spawn (local viewer), connect (--viz-address), serve "
+            "(web viewer on --viz-web-port) or save (--viz-rrd).",
+        ),
+    ] = None,
+    viz_address: Annotated[
+        str | None,
+        typer.Option(
+            "--viz-address", help="Viewer URL for --viz connect, e.g. rerun+http://host:9876/proxy."
+        ),
+    ] = None,
+    viz_rrd: Annotated[
+        Path | None, typer.Option("--viz-rrd", help="Recording file for --viz save.")
+    ] = None,
+    viz_web_port: Annotated[
+        int | None, typer.Option("--viz-web-port", help="Web viewer port for --viz serve.")
+    ] = None,
+) -> None:
+    """Run the remote daemon (a 1 kHz loop) until SIGINT/SIGTERM or --duration-s."""
+    overrides: dict[str, Any] = zenoh_overrides(mode, connect, listen, zenoh_config, session)
+    for key, value in (
+        ("duration_s", duration_s),
+        ("scene_file", None if scene is None else str(scene)),
+        ("outputs.ink_csv", None if ink_csv is None else str(ink_csv)),
+        ("outputs.stats_json", None if stats_json is None else str(stats_json)),
+        ("mismatch.enabled", False if no_algorithm else None),
+        ("monitor.enabled", False if no_monitor else None),
+        ("observer.measurement_delay_ms", measurement_delay_ms),
+        ("robot.controller_hz", controller_hz),
+        ("viz.mode", viz),
+        ("viz.address", viz_address),
+        ("viz.rrd_path", None if viz_rrd is None else str(viz_rrd)),
+        ("viz.web_port", viz_web_port),
+    ):
+        if value is not None:
+            overrides[key] = value
+    with cli_errors():
+        cfg = load(RemoteConfig, config, overrides)
+        asyncio.run(daemon.run(cfg))
+
+
+@app.command("check-scene")
+def check_scene(
+    path: Annotated[Path, typer.Argument(help="Scene TOML to validate.")],
+) -> None:
+    """Validate a scene file and print its objects; a bad file prints one line, exit 1."""
+    with cli_errors():
+        scene = Scene(load_scene(path))
+        typer.echo(json.dumps(scene.describe(), indent=2))
+
+
+def main() -> None:
+    with cli_errors():
+        app()
+
+
+if __name__ == "__main__":
+    main()

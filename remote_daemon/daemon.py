@@ -1,0 +1,91 @@
+"""The remote daemon's thin shell: Zenoh transport, optional Rerun sink, the core on a
+DeadlineLoop thread (1 kHz), signals / duration / loop error, outputs (ink CSV, stats JSON),
+clean shutdown (architecture notes).
+
+Real-time set-up is the operator shell's (:func:`operator_daemon.daemon.interpreter_tuning`:
+gc.collect + gc.freeze after start-up, a raised generation-0 threshold, a lowered GIL switch
+interval; opt-in CPU affinity / SCHED_FIFO for the loop thread), restored on return.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import signal
+from typing import Any
+
+from operator_daemon.daemon import _jsonable, interpreter_tuning, loop_thread_setup
+from remote_daemon.config import RemoteConfig
+from remote_daemon.core import RemoteCore
+from remote_daemon.scene import DEFAULT_SCENE, load_scene
+from shared.errors import DeviceError
+from shared.loop import DeadlineLoop
+from shared.viz import VizSink
+from shared.zenoh_transport import ZenohTransport
+
+log = logging.getLogger(__name__)
+
+
+def write_outputs(core: RemoteCore, cfg: RemoteConfig) -> None:
+    out = cfg.outputs
+    if out.ink_csv is not None:
+        core.ink.write_csv(out.ink_csv)
+    if out.stats_json is not None:
+        out.stats_json.parent.mkdir(parents=True, exist_ok=True)
+        out.stats_json.write_text(json.dumps(_jsonable(core.stats()), indent=2) + "\n")
+
+
+async def run(cfg: RemoteConfig, *, ready: asyncio.Event | None = None) -> RemoteCore:
+    """Run until SIGINT/SIGTERM, ``cfg.duration_s`` or an error in the loop; returns the core."""
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=logging.INFO, format="teleop-remote: %(message)s")
+    scene = load_scene(cfg.scene_file or DEFAULT_SCENE)  # a bad scene fails before Zenoh opens
+    transport = ZenohTransport(cfg.zenoh, direct_callbacks=cfg.realtime.direct_callbacks)
+    viz: VizSink | None = None
+    try:
+        viz = VizSink(cfg.viz, cfg.session, recording_name=f"teleop {cfg.session} (remote)")
+        core = RemoteCore(cfg, transport, viz=viz, scene=scene)
+        loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(cfg.realtime))
+        core.period_stats = loop_.stats
+        with interpreter_tuning(cfg.realtime):
+            await _run_loop(cfg, loop_, ready)
+        viz.close()
+        write_outputs(core, cfg)
+        core.close()
+        if loop_.error is not None:
+            raise DeviceError(
+                f"the 1 kHz loop stopped: {type(loop_.error).__name__}: {loop_.error}"
+            )
+        return core
+    finally:
+        if viz is not None:
+            viz.close()
+        transport.close()
+
+
+async def _run_loop(cfg: RemoteConfig, loop_: DeadlineLoop, ready: asyncio.Event | None) -> None:
+    stop = asyncio.Event()
+    aloop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            aloop.add_signal_handler(sig, stop.set)
+    thread = loop_.start("remote-1khz")
+    print(f"teleop-remote: running session {cfg.session!r}", flush=True)
+    if ready is not None:
+        ready.set()
+    stopped = asyncio.ensure_future(stop.wait())
+    ended = aloop.run_in_executor(None, thread.join)
+    try:
+        waits: set[asyncio.Future[Any]] = {stopped, ended}
+        await asyncio.wait(waits, timeout=cfg.duration_s, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        loop_.stop()
+        stopped.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await stopped
+        await ended
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                aloop.remove_signal_handler(sig)
