@@ -125,12 +125,17 @@ def test_remote_process_serves_snapshot_and_publishes_kinematics(tmp_path: Path)
         with ZenohTransport(connector) as t:
             t.subscribe(keys.remote_kinematics, lambda r: kin.append(r.payload))
 
+            def on_replies(rs: list[bytes]) -> None:
+                replies.append(rs)
+                got.set()
+
             def ask() -> bool:
                 if not replies:
+                    got.clear()
                     t.request(
                         keys.model_snapshot,
                         encode_message(SnapshotRequest(None)),
-                        lambda rs: (replies.append(rs), got.set()),
+                        on_replies,
                         timeout_s=2.0,
                     )
                     got.wait(2.5)
