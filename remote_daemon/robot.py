@@ -329,18 +329,24 @@ class SimRobot(RobotDriver):
         self.max_joint_step_rad = max(self.max_joint_step_rad, float(np.abs(self._qd).max() * dt))
 
     def _limit(self, q_des: Vec, q: Vec, qd_prev: Vec, dt: float) -> Vec:
-        """Joint rates toward ``q_des`` within the speed and acceleration limits, braking so
-        the joints can stop at the target (v ≤ √(2·a·|e|))."""
+        """Joint rates toward ``q_des`` within the speed and acceleration limits.
+
+        The part of the step that the target's own motion explains (its rate since the last
+        tick, the feed-forward) passes; the rest is braked with the discrete stopping law
+        v ≤ a·dt·(√(1/4 + 2|e|/(a·dt²)) − 1/2), the fastest speed from which the joint still
+        stops within |e| when it may shed a·dt per tick, so large steps arrive without
+        overshoot; then the acceleration and speed clips."""
         vmax = self.config.joint_speed_limit_rad_s
         amax = self.config.joint_accel_limit_rad_s2
-        err = q_des - q
-        v = err / dt
-        brake = np.sqrt(2.0 * amax * np.abs(err))
-        # the braking bound matters for large steps only: a step reachable this period passes
-        v = np.where(
-            np.abs(err) <= np.abs(qd_prev) * dt + amax * dt * dt, v, np.clip(v, -brake, brake)
-        )
-        v = np.clip(v, qd_prev - amax * dt, qd_prev + amax * dt)
+        prev = self._q_des_prev
+        self._q_des_prev = q_des.copy()
+        ff = np.zeros_like(q) if prev is None or self._holding else (q_des - prev) / dt
+        ff = np.clip(ff, -vmax, vmax)
+        rel = q_des - q - ff * dt
+        adt = amax * dt
+        brake = adt * (np.sqrt(0.25 + 2.0 * np.abs(rel) / (adt * dt)) - 0.5)
+        v = ff + np.clip(rel / dt, -brake, brake)
+        v = np.clip(v, qd_prev - adt, qd_prev + adt)
         return np.asarray(np.clip(v, -vmax, vmax), dtype=float)
 
     def _measure(self, now_ns: int) -> RobotState:
