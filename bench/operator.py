@@ -3,9 +3,10 @@ machine — the in-daemon loop A (device sample in → force out) p50/p99 and th
 period (spec 08 "loops" names: operator_rate_hz, operator_period_p99_ms,
 operator_period_p999_ms, loop_a_p50_ms, loop_a_p99_ms).
 
-The remote is ``teleop-remote run`` once the remote daemon's CLI exists; until then (and with
-``--standin``) the stand-in of :mod:`bench.standin_remote` (serves the snapshot, answers clock
-probes, publishes remote kinematics at 1 kHz). Targets: rate ≥ 999 Hz, period p99 ≤ 1.5 ms,
+The remote is ``teleop-remote run`` (the real remote daemon: simulated arm, scene, mismatch
+algorithm, state monitor); with ``--standin`` the lighter stand-in of
+:mod:`bench.standin_remote` (serves the snapshot, answers clock probes, publishes remote
+kinematics at 1 kHz), which leaves more of a shared machine's CPU to the operator. Targets: rate ≥ 999 Hz, period p99 ≤ 1.5 ms,
 p99.9 ≤ 3 ms.
 """
 
@@ -30,17 +31,25 @@ def measure(
     duration_s: float,
     session: str = "bench-operator",
     operator_args: tuple[str, ...] = (),
+    standin: bool = False,
 ) -> tuple[dict[str, float], dict[str, object]]:
     endpoints = loopback_endpoints()
     listen = [a for e in endpoints for a in ("--listen", e)]
     connect = [a for e in endpoints for a in ("--connect", e)]
     with tempfile.TemporaryDirectory() as tmp:
         stats_path = Path(tmp) / "stats.json"
+        # the stand-in prints "ready"; teleop-remote prints "running session ..."
+        module, subcommand, ready = (
+            ("bench.standin_remote", [], "ready")
+            if standin
+            else ("remote_daemon.cli", ["run"], "running session")
+        )
         remote = subprocess.Popen(
             [
                 sys.executable,
                 "-m",
-                "bench.standin_remote",
+                module,
+                *subcommand,
                 *listen,
                 "--session",
                 session,
@@ -53,8 +62,8 @@ def measure(
         try:
             assert remote.stdout is not None
             line = remote.stdout.readline()
-            if "ready" not in line:
-                raise RuntimeError(f"stand-in remote did not start: {line!r}")
+            if ready not in line:
+                raise RuntimeError(f"remote ({module}) did not start: {line!r}")
             op = subprocess.run(
                 [
                     sys.executable,
@@ -116,6 +125,12 @@ def register(app: typer.Typer) -> None:
                 help="Pass --sched-fifo-priority to teleop-operator (opt-in real-time thread).",
             ),
         ] = None,
+        standin: Annotated[
+            bool,
+            typer.Option(
+                "--standin", help="Use the light stand-in remote instead of teleop-remote run."
+            ),
+        ] = False,
     ) -> None:
         """Operator daemon loop period and in-daemon loop A against a remote process."""
         started = time.time()
@@ -124,13 +139,13 @@ def register(app: typer.Typer) -> None:
         if sched_fifo_priority is not None:
             extra = ("--sched-fifo-priority", str(sched_fifo_priority))
         load_before = os.getloadavg()[0]
-        metrics, _stats = measure(dur, operator_args=extra)
+        metrics, _stats = measure(dur, operator_args=extra, standin=standin)
         result = make_result(
             "loops",
             quick=quick,
             params={
                 "duration_s": dur,
-                "remote": "standin",
+                "remote": "standin" if standin else "teleop-remote",
                 "suite_variant": "operator-only",
                 "sched_fifo_priority": sched_fifo_priority,
                 "load_average_1min_before": load_before,
