@@ -152,7 +152,9 @@ class ObjectConfig(Frozen):
             raise ValueError(f"a board must be a box, got shape = {s!r}")
         n = math.sqrt(sum(c * c for c in self.orientation_xyzw))
         if abs(n - 1.0) > 1e-3:
-            raise ValueError(f"orientation_xyzw = {list(self.orientation_xyzw)}: not a unit quaternion")
+            raise ValueError(
+                f"orientation_xyzw = {list(self.orientation_xyzw)}: not a unit quaternion"
+            )
         if self.static and self.motion is not None:
             raise ValueError("a static object cannot have a motion law")
         return self
@@ -306,7 +308,9 @@ def object_geometry(obj: ObjectConfig) -> Geometry:
     try:
         mesh = trimesh.load(str(obj.mesh_file), force="mesh")
     except (OSError, ValueError) as err:
-        raise SceneError(f"object {obj.name!r}: cannot load mesh {str(obj.mesh_file)!r}: {err}") from None
+        raise SceneError(
+            f"object {obj.name!r}: cannot load mesh {str(obj.mesh_file)!r}: {err}"
+        ) from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise SceneError(f"object {obj.name!r}: mesh {str(obj.mesh_file)!r} has no triangles")
     return TriangleMesh.from_arrays(np.asarray(mesh.vertices) * obj.mesh_scale, mesh.faces)
