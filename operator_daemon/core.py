@@ -118,6 +118,9 @@ class InkPoint:
     force_n: float
 
 
+TWIN_IN_ROWS = 16_384  # ≈ 16 s of 1 kHz remote samples
+
+
 class VirtualInk:
     """Proxy contact points with the twin board, in the twin board's frame, with force.
 
@@ -247,6 +250,10 @@ class OperatorCore:
         self.recorder = DeviceRecorder() if config.outputs.device_record_csv is not None else None
         self._perf = perf_clock
         self.loop_a_ns: deque[int] = deque(maxlen=200_000)
+        # loop B's last hops: per remote sample the twin took in, (remote send ns on the
+        # remote clock, arrival, jitter release = twin updated) — a flat preallocated ring
+        self._twin_in = array("q", bytes(8 * 3 * TWIN_IN_ROWS))
+        self._twin_in_total = 0
         self.period_stats: PeriodStats | None = None  # set by the shell (the loop's stats)
         # inboxes
         self._kin = RingInbox(maxlen=64)
@@ -781,6 +788,12 @@ class OperatorCore:
                 self._monitor_flags(item.monitor_intervening, item.holding, now_ns)
             if self._snapshot_pending:
                 continue
+            k = 3 * (self._twin_in_total % TWIN_IN_ROWS)
+            ring = self._twin_in
+            ring[k] = item.send_ns
+            ring[k + 1] = rel.arrival_ns if rel.arrival_ns is not None else now_ns
+            ring[k + 2] = now_ns
+            self._twin_in_total += 1
             observed = (
                 self.clock.to_local(item.send_ns)
                 if self.clock.has_estimate
@@ -891,12 +904,35 @@ class OperatorCore:
         p50, p99 = np.percentile(arr, [50, 99])
         return {"loop_a_p50_ms": float(p50), "loop_a_p99_ms": float(p99)}
 
+    def twin_in_rows(self) -> list[list[int]]:
+        """Oldest first: per remote sample the twin took in, [remote send ns (remote
+        clock), arrival ns, twin-update ns] (local clock) — loop B's last hops."""
+        total = self._twin_in_total
+        n = min(total, TWIN_IN_ROWS)
+        start = 0 if total <= TWIN_IN_ROWS else total % TWIN_IN_ROWS
+        ring = self._twin_in
+        out = []
+        for i in range(n):
+            k = 3 * ((start + i) % TWIN_IN_ROWS)
+            out.append([ring[k], ring[k + 1], ring[k + 2]])
+        return out
+
+    def loop_a_sample_ms(self, n: int = 2000) -> list[float]:
+        """At most ``n`` loop-A latencies (ms), spread evenly over the run (for CDFs)."""
+        values = list(self.loop_a_ns)
+        if len(values) > n:
+            step = (len(values) - 1) / (n - 1)
+            values = [values[round(i * step)] for i in range(n)]
+        return [v / 1e6 for v in values]
+
     def stats(self) -> dict[str, Any]:
         js = self.jitter.stats()
         out: dict[str, Any] = {
             "state": self.state.value,
             "counters": dict(self.counters),
             "loop_a": self.loop_a_ms(),
+            "loop_a_sample_ms": self.loop_a_sample_ms(),
+            "twin_in_rows": self.twin_in_rows(),
             "rtt_echo_ms": {
                 "srtt": self.rtt.srtt_ns / 1e6,
                 "min": (self.rtt.min_ns or 0) / 1e6,

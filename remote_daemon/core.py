@@ -87,6 +87,17 @@ MS = 1_000_000
 DOMAIN = "remote"
 
 
+LOOP_B_ROWS = 4096  # ≈ 16 s of 250 Hz control ticks
+SAMPLE_VALUES = 2000  # latencies exported per loop for CDFs
+
+
+def _spread(values: np.ndarray, n: int) -> np.ndarray:
+    """At most ``n`` values spread evenly over ``values`` (kept in order)."""
+    if len(values) <= n:
+        return np.asarray(values)
+    return np.asarray(values)[np.linspace(0, len(values) - 1, n).astype(np.int64)]
+
+
 class _SceneWorld:
     """The board's true surface for the simulated marker (robot.ToolWorld)."""
 
@@ -228,6 +239,13 @@ class RemoteCore:
         self._loop_c = np.zeros((cfg.loop_c_capacity, 2), dtype=np.int64)
         self._loop_c_n = 0
         self._loop_c_total = 0
+        # loop B hops of the operator samples the controller applied (first use of each):
+        # (operator send ns on the operator clock, arrival, jitter release, command), remote clock
+        self._loop_b = np.zeros((LOOP_B_ROWS, 4), dtype=np.int64)
+        self._loop_b_total = 0
+        self._op_arrival_ns = 0
+        self._op_release_ns = 0
+        self._loop_b_seq: int | None = None
         self.monitor_counts: Counter[str] = Counter()
         self._prev_tick_ns: int | None = None
         self._period_max_ns = 0
@@ -372,6 +390,8 @@ class RemoteCore:
                 c["concealed"] += 1
                 continue  # hold the last sample (the controller low-passes anyway)
             self._op = rel.item
+            self._op_arrival_ns = rel.arrival_ns if rel.arrival_ns is not None else now_ns
+            self._op_release_ns = now_ns
 
     def _watchdog(self, now_ns: int) -> None:
         last = self._last_arrival_ns
@@ -470,6 +490,15 @@ class RemoteCore:
         self._cmd_quat = quat
         self.robot.command(cmd, quat, now_ns)
         c["commands"] += 1
+        if op.seq != self._loop_b_seq:
+            self._loop_b_seq = op.seq
+            self._loop_b[self._loop_b_total % LOOP_B_ROWS] = (
+                op.send_ns,
+                self._op_arrival_ns,
+                self._op_release_ns,
+                now_ns,
+            )
+            self._loop_b_total += 1
 
     def _record_loop_c(self, true_ns: int, use_ns: int) -> None:
         cap = len(self._loop_c)
@@ -590,6 +619,17 @@ class RemoteCore:
         k = total % cap
         return np.concatenate([self._loop_c[k:], self._loop_c[:k]])
 
+    def loop_b_rows(self) -> np.ndarray:
+        """(n, 4) int64 rows, oldest first: per operator sample the controller applied (its
+        first use), (send ns on the operator's clock, arrival, jitter release, command) on the
+        remote clock; the remote sample published in the command's tick has ``send_ns`` equal
+        to the command time (how :mod:`bench.loops` joins it with the operator's rows)."""
+        total = self._loop_b_total
+        if total <= LOOP_B_ROWS:
+            return self._loop_b[:total].copy()
+        k = total % LOOP_B_ROWS
+        return np.concatenate([self._loop_b[k:], self._loop_b[:k]])
+
     def stats(self) -> dict[str, Any]:
         js = self.jitter.stats()
         lc = self.loop_c_ns()
@@ -626,7 +666,9 @@ class RemoteCore:
                 "count": len(lat_ms),
                 "mean": float(lat_ms.mean()) if len(lat_ms) else None,
                 "p99": float(np.percentile(lat_ms, 99)) if len(lat_ms) else None,
+                "sample": _spread(lat_ms, SAMPLE_VALUES).tolist(),
             },
+            "loop_b_rows": self.loop_b_rows().tolist(),
             "controller_hz": 1e9 / self.robot.control_period_ns,
         }
         if self.period_stats is not None:

@@ -1,0 +1,570 @@
+"""Live end-to-end sessions: ``teleop-remote``, the ``teleop-netem`` proxy and
+``teleop-operator`` as three processes on loopback, the operator reaching the remote *only*
+through the proxy.
+
+Topology (every port free, picked at start; scouting off in both daemons because they are
+given explicit endpoints, so the emulator cannot be bypassed)::
+
+    teleop-operator --connect tcp/127.0.0.1:PT --connect udp/127.0.0.1:PU
+         │  (a_to_b: operator → remote)
+    teleop-netem proxy --tcp 127.0.0.1:PT=127.0.0.1:RT --udp 127.0.0.1:PU=127.0.0.1:RU
+         │  (b_to_a: remote → operator)
+    teleop-remote --listen tcp/127.0.0.1:RT --listen udp/127.0.0.1:RU
+
+Reliable model/control traffic rides the TCP link, best-effort kinematics the UDP link.
+
+:class:`LiveSession` is a context manager: ``start()`` brings the three up in order (remote,
+proxy, operator) and waits for each to say it is ready (the daemons' ``running session``
+line, the proxy's ``--ready-file``); ``wait_operator()`` waits for the operator to end its
+``--duration-s``; ``stop()`` stops every child still running (SIGINT, wait, SIGTERM, SIGKILL)
+and :meth:`LiveSession.result` reads the files they wrote. :func:`run_live_drawing` is the
+``teleop-bench drawing --live`` row of one condition.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Self
+
+import numpy as np
+
+from shared.errors import TeleopError
+from shared.testing import LOOPBACK, ChildProcess, free_tcp_port, free_udp_port
+
+READY_TIMEOUT_S = 60.0  # start-up of a daemon (PyBullet, URDF, Zenoh) on a loaded 2-core box
+
+
+class LiveError(TeleopError):
+    """A live session's process did not start, failed, or wrote no output."""
+
+
+# ---------------------------------------------------------------------------- TOML writer
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        if isinstance(value, float) and not math.isfinite(value):
+            raise LiveError(f"cannot write {value!r} to TOML")
+        return repr(value)
+    if isinstance(value, str | Path):
+        return json.dumps(str(value))  # a JSON string is a valid TOML basic string
+    if isinstance(value, Mapping):
+        items = [f"{k} = {_toml_value(v)}" for k, v in value.items() if v is not None]
+        return "{ " + ", ".join(items) + " }"
+    if isinstance(value, Sequence):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise LiveError(f"cannot write {type(value).__name__} {value!r} to TOML")
+
+
+def to_toml(data: Mapping[str, Any]) -> str:
+    """A small TOML writer: top-level scalars and inline tables, ``[[name]]`` for top-level
+    lists of tables; ``None`` values are left out (every field here has a default)."""
+    lines: list[str] = []
+    tables: list[tuple[str, Mapping[str, Any]]] = []
+    for key, value in data.items():
+        if value is None:
+            continue
+        if isinstance(value, list) and value and all(isinstance(v, Mapping) for v in value):
+            tables.extend((key, v) for v in value)
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    for key, table in tables:
+        lines.append(f"\n[[{key}]]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in table.items() if v is not None)
+    return "\n".join(lines) + "\n"
+
+
+def write_profile_toml(profile: Any, path: Path) -> Path:
+    """Write a :class:`netem.config.Profile` as a user-profile TOML ``teleop-netem`` loads."""
+    path.write_text(to_toml(profile.model_dump(mode="json")))
+    return path
+
+
+def write_scene_toml(board: Any, path: Path, base: Path | None = None) -> Path:
+    """The default scene (or ``base``) with the board's motion replaced by ``board`` (a
+    :class:`bench.drawing.BoardMotion`)."""
+    from remote_daemon.scene import DEFAULT_SCENE
+
+    src = base or DEFAULT_SCENE
+    data = tomllib.loads(src.read_text())
+    for obj in data.get("objects", []):
+        for k in ("mesh_file",):
+            if k in obj and not Path(obj[k]).is_absolute():
+                obj[k] = str((src.parent / obj[k]).resolve())
+        if not obj.get("board"):
+            continue
+        if board.motion_file:
+            obj["motion"] = {"file": str(Path(board.motion_file).resolve())}
+            continue
+        motion: dict[str, Any] = {}
+        if board.amplitude_m and board.speed_m_s:
+            motion["lateral"] = {
+                "axis": [0.0, 1.0, 0.0],
+                "amplitude_m": board.amplitude_m,
+                "speed_m_s": board.speed_m_s,
+                "profile": board.profile,
+            }
+        if board.tilt_deg:
+            motion["tilt"] = {
+                "axis": [1.0, 0.0, 0.0],
+                "amplitude_deg": board.tilt_deg,
+                "period_s": board.tilt_period_s,
+                "profile": "sine",
+            }
+        if motion:
+            obj["motion"] = motion
+        else:
+            obj.pop("motion", None)
+            obj["static"] = True
+    path.write_text(to_toml(data))
+    return path
+
+
+# ---------------------------------------------------------------------------- the session
+
+
+@dataclass(frozen=True, slots=True)
+class LiveOptions:
+    """What a live session runs (units in the names)."""
+
+    profile: str = "ideal"  # a built-in emulator profile name or a .toml profile file
+    delay_ms: float = 0.0  # added one-way delay (each direction unless both_directions=False)
+    loss_pct: float | None = None  # replaces the profile's loss (None: keep it)
+    loss_model: str = "bernoulli"
+    both_directions: bool = True
+    seed: int = 1
+    algorithm: bool = True
+    measurement_delay_ms: float = 0.0
+    duration_s: float = 20.0  # the operator's --duration-s
+    board: Any = None  # bench.drawing.BoardMotion (None: the shipped scene)
+    side_m: float = 0.10
+    drawing_speed_m_s: float = 0.05
+    session: str = "live"
+    viz_rrd: bool = False  # both daemons --viz save into the output directory
+    direct: bool = False  # no proxy: the operator connects to the remote (loops baseline)
+    operator_args: tuple[str, ...] = ()
+    remote_args: tuple[str, ...] = ()
+
+
+@dataclass
+class LiveResult:
+    """What a finished session wrote (the ink as (n, 2) arrays in their board frames)."""
+
+    out_dir: Path
+    real_xy: np.ndarray
+    real_force_n: np.ndarray
+    virtual_xy: np.ndarray
+    virtual_force_n: np.ndarray
+    operator_stats: dict[str, Any]
+    remote_stats: dict[str, Any]
+    proxy_stats: dict[str, Any] | None
+    recordings: list[Path] = field(default_factory=list)
+    operator_log: list[str] = field(default_factory=list)
+    remote_log: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+def read_ink_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(xy (n, 2), force_n (n,)) from an ink CSV (t_s,x_m,y_m,force_n)."""
+    if not path.exists():
+        return np.zeros((0, 2)), np.zeros(0)
+    with path.open(newline="") as fh:
+        rows = [(float(r["x_m"]), float(r["y_m"]), float(r["force_n"])) for r in csv.DictReader(fh)]
+    if not rows:
+        return np.zeros((0, 2)), np.zeros(0)
+    arr = np.asarray(rows, dtype=float)
+    return arr[:, :2], arr[:, 2]
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None
+    except json.JSONDecodeError as err:
+        raise LiveError(f"{path}: not valid JSON: {err}") from None
+    return data if isinstance(data, dict) else None
+
+
+def stop_child(child: ChildProcess, timeout_s: float = 15.0) -> int:
+    """SIGINT (the daemons' clean shutdown: outputs written, session closed), wait, then
+    SIGTERM, then SIGKILL; returns the exit code."""
+    proc = child.proc
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            try:
+                proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    return child.stop()
+
+
+def _cli(module: str) -> list[str]:
+    """``python -c`` calling the console script's ``main()`` (what .venv/bin/teleop-* runs;
+    not every CLI module has a ``__main__`` guard)."""
+    return [sys.executable, "-c", f"from {module} import main; main()"]
+
+
+class LiveSession:
+    """Remote, emulator and operator as three processes on loopback (module docstring)."""
+
+    def __init__(self, opts: LiveOptions, out_dir: Path | None = None) -> None:
+        self.opts = opts
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
+        if out_dir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="teleop-live-")
+            out_dir = Path(self._tmp.name)
+        self.out_dir = out_dir
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.remote_tcp = free_tcp_port()
+        self.remote_udp = free_udp_port()
+        self.proxy_tcp = free_tcp_port()
+        self.proxy_udp = free_udp_port()
+        self.files = {
+            "remote_ink": out_dir / "real_ink.csv",
+            "virtual_ink": out_dir / "virtual_ink.csv",
+            "remote_stats": out_dir / "remote_stats.json",
+            "operator_stats": out_dir / "operator_stats.json",
+            "proxy_stats": out_dir / "proxy_stats.json",
+            "proxy_ready": out_dir / "proxy_ready.json",
+            "remote_rrd": out_dir / "remote.rrd",
+            "operator_rrd": out_dir / "operator.rrd",
+            "profile": out_dir / "profile.toml",
+            "scene": out_dir / "scene.toml",
+            "operator_config": out_dir / "operator.toml",
+            "remote_config": out_dir / "remote.toml",
+        }
+        self.remote: ChildProcess | None = None
+        self.proxy: ChildProcess | None = None
+        self.operator: ChildProcess | None = None
+        self.remote_starts = 0
+        self._started = 0.0
+
+    # -- argument lists -------------------------------------------------------------------
+
+    def profile_arg(self) -> str:
+        """The proxy's --profile: the named one, or a written TOML with delay/loss applied."""
+        from netem.profiles import get, profile_with
+
+        o = self.opts
+        if not o.delay_ms and o.loss_pct is None:
+            return o.profile
+        base = get(o.profile)
+        prof = profile_with(
+            base,
+            delay_ms=o.delay_ms or None,
+            loss_pct=o.loss_pct,
+            loss_model=o.loss_model,  # type: ignore[arg-type]
+        )
+        if not o.both_directions and o.delay_ms:
+            prof = prof.model_copy(update={"b_to_a": base.b_to_a})
+        return str(write_profile_toml(prof, self.files["profile"]))
+
+    def remote_argv(self) -> list[str]:
+        o, f = self.opts, self.files
+        f["remote_config"].write_text(to_toml({"observer": {"seed": o.seed}}))
+        argv = [
+            *_cli("remote_daemon.cli"),
+            "run",
+            "--config",
+            str(f["remote_config"]),
+            "--session",
+            o.session,
+            "--listen",
+            f"tcp/{LOOPBACK}:{self.remote_tcp}",
+            "--listen",
+            f"udp/{LOOPBACK}:{self.remote_udp}",
+            "--ink-csv",
+            str(f["remote_ink"]),
+            "--stats-json",
+            str(f["remote_stats"]),
+            "--measurement-delay-ms",
+            str(o.measurement_delay_ms),
+        ]
+        if o.board is not None:
+            argv += ["--scene", str(write_scene_toml(o.board, f["scene"]))]
+        if not o.algorithm:
+            argv.append("--no-algorithm")
+        if o.viz_rrd:
+            argv += ["--viz", "save", "--viz-rrd", str(f["remote_rrd"])]
+        return [*argv, *o.remote_args]
+
+    def proxy_argv(self) -> list[str]:
+        f = self.files
+        return [
+            *_cli("netem.cli"),
+            "proxy",
+            "--profile",
+            self.profile_arg(),
+            "--seed",
+            str(self.opts.seed),
+            "--tcp",
+            f"{LOOPBACK}:{self.proxy_tcp}={LOOPBACK}:{self.remote_tcp}",
+            "--udp",
+            f"{LOOPBACK}:{self.proxy_udp}={LOOPBACK}:{self.remote_udp}",
+            "--ready-file",
+            str(f["proxy_ready"]),
+            "--stats-json",
+            str(f["proxy_stats"]),
+            "--quiet",
+        ]
+
+    def operator_argv(self) -> list[str]:
+        o, f = self.opts, self.files
+        f["operator_config"].write_text(
+            to_toml(
+                {
+                    "device": {
+                        "pattern": {"side_m": o.side_m, "drawing_speed_m_s": o.drawing_speed_m_s}
+                    }
+                }
+            )
+        )
+        tcp, udp = (
+            (self.remote_tcp, self.remote_udp) if o.direct else (self.proxy_tcp, self.proxy_udp)
+        )
+        argv = [
+            *_cli("operator_daemon.cli"),
+            "run",
+            "--config",
+            str(f["operator_config"]),
+            "--session",
+            o.session,
+            "--connect",
+            f"tcp/{LOOPBACK}:{tcp}",
+            "--connect",
+            f"udp/{LOOPBACK}:{udp}",
+            "--duration-s",
+            str(o.duration_s),
+            "--virtual-ink-csv",
+            str(f["virtual_ink"]),
+            "--stats-json",
+            str(f["operator_stats"]),
+        ]
+        if o.viz_rrd:
+            argv += ["--viz", "save", "--viz-rrd", str(f["operator_rrd"])]
+        return [*argv, *o.operator_args]
+
+    # -- lifetime -------------------------------------------------------------------------
+
+    def start_remote(self) -> ChildProcess:
+        """Start (or restart) the remote daemon and wait for its ``running session`` line."""
+        self.remote = ChildProcess(self.remote_argv())
+        self.remote_starts += 1
+        self._wait_line(self.remote, "teleop-remote: running session")
+        return self.remote
+
+    def start(self) -> Self:
+        """Remote, then proxy (waits for its ready file), then operator; each ready."""
+        self._started = time.monotonic()
+        for k in ("remote_stats", "operator_stats", "proxy_stats", "proxy_ready"):
+            self.files[k].unlink(missing_ok=True)
+        self.start_remote()
+        if not self.opts.direct:
+            self.proxy = ChildProcess(self.proxy_argv())
+            deadline = time.monotonic() + READY_TIMEOUT_S
+            while not self.files["proxy_ready"].exists():
+                if self.proxy.proc.poll() is not None or time.monotonic() > deadline:
+                    raise LiveError(self._tail(self.proxy, "teleop-netem proxy did not start"))
+                time.sleep(0.02)
+        self.operator = ChildProcess(self.operator_argv())
+        self._wait_line(self.operator, "teleop-operator: running session")
+        return self
+
+    def _wait_line(self, child: ChildProcess, prefix: str) -> None:
+        try:
+            child.wait_for_line(lambda line: line.startswith(prefix), READY_TIMEOUT_S)
+        except TimeoutError as err:
+            raise LiveError(str(err)) from None
+
+    @staticmethod
+    def _tail(child: ChildProcess | None, what: str) -> str:
+        tail = "" if child is None else "\n".join(child.stderr_lines[-15:])
+        return f"{what}; stderr tail:\n{tail}"
+
+    def elapsed_s(self) -> float:
+        return time.monotonic() - self._started if self._started else 0.0
+
+    def operator_running(self) -> bool:
+        return self.operator is not None and self.operator.proc.poll() is None
+
+    def wait_operator(self, timeout_s: float | None = None) -> int:
+        """Wait for the operator to end its --duration-s; its exit code."""
+        if self.operator is None:
+            raise LiveError("the session was not started")
+        timeout = timeout_s if timeout_s is not None else self.opts.duration_s + 60.0
+        try:
+            code = self.operator.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise LiveError(self._tail(self.operator, "teleop-operator did not end")) from None
+        if code != 0:
+            raise LiveError(self._tail(self.operator, f"teleop-operator exited with {code}"))
+        return code
+
+    def kill_remote(self) -> None:
+        """SIGKILL the remote (the crash case: no shutdown, no outputs)."""
+        if self.remote is not None and self.remote.proc.poll() is None:
+            self.remote.proc.kill()
+            self.remote.proc.wait()
+            self.remote.stop()
+
+    def stop(self) -> None:
+        """Stop every child still running: operator, then remote, then proxy."""
+        for child in (self.operator, self.remote, self.proxy):
+            if child is not None:
+                stop_child(child)
+
+    def result(self) -> LiveResult:
+        """The files the children wrote (call after :meth:`stop`)."""
+        f = self.files
+        op = _read_json(f["operator_stats"])
+        rem = _read_json(f["remote_stats"])
+        if op is None or rem is None:
+            missing = "operator" if op is None else "remote"
+            child = self.operator if op is None else self.remote
+            raise LiveError(self._tail(child, f"the {missing} wrote no stats JSON"))
+        real_xy, real_f = read_ink_csv(f["remote_ink"])
+        virt_xy, virt_f = read_ink_csv(f["virtual_ink"])
+        recs = [p for p in (f["remote_rrd"], f["operator_rrd"]) if p.exists()]
+        return LiveResult(
+            self.out_dir,
+            real_xy,
+            real_f,
+            virt_xy,
+            virt_f,
+            op,
+            rem,
+            _read_json(f["proxy_stats"]),
+            recs,
+            list(self.operator.stderr_lines) if self.operator else [],
+            list(self.remote.stderr_lines) if self.remote else [],
+            self.elapsed_s(),
+        )
+
+    def close(self) -> None:
+        self.stop()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def __enter__(self) -> Self:
+        try:
+            return self.start()
+        except BaseException:
+            self.close()
+            raise
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------- drawing
+
+
+def drawing_duration_s(side_m: float, drawing_speed_m_s: float) -> float:
+    """How long the scripted operator needs for the pattern (plus a margin for the twin to
+    load before the script starts)."""
+    from operator_daemon.patterns import Pattern, PatternConfig
+
+    pat = Pattern.from_config(PatternConfig(side_m=side_m, drawing_speed_m_s=drawing_speed_m_s))
+    return pat.duration_s + 3.0
+
+
+def options_for(cond: Any, **overrides: Any) -> LiveOptions:
+    """The live options of a :class:`bench.drawing.Condition`."""
+    duration = cond.duration_s or drawing_duration_s(cond.side_m, cond.drawing_speed_m_s)
+    opts = LiveOptions(
+        profile=cond.profile,
+        delay_ms=cond.network_delay_ms,
+        loss_pct=cond.loss_pct if cond.loss_pct else None,
+        loss_model=cond.loss_model,
+        both_directions=cond.both_directions,
+        seed=cond.seed,
+        algorithm=cond.algorithm,
+        measurement_delay_ms=cond.measurement_delay_ms,
+        duration_s=duration,
+        board=cond.board,
+        side_m=cond.side_m,
+        drawing_speed_m_s=cond.drawing_speed_m_s,
+    )
+    if cond.path_csv is not None:
+        opts = LiveOptions(
+            **{
+                **{k: getattr(opts, k) for k in opts.__dataclass_fields__},
+                "operator_args": ("--device", "csv", "--csv-path", str(cond.path_csv)),
+            }
+        )
+    if overrides:
+        opts = LiveOptions(
+            **{**{k: getattr(opts, k) for k in opts.__dataclass_fields__}, **overrides}
+        )
+    return opts
+
+
+def summary_of(res: LiveResult) -> dict[str, Any]:
+    """Scalar extras of a live run for a drawing row (the row's ``wall_s`` etc.)."""
+    op, rem = res.operator_stats, res.remote_stats
+    return {
+        "wall_s": round(res.wall_s, 2),
+        "real_ink_points": len(res.real_xy),
+        "virtual_ink_points": len(res.virtual_xy),
+        "alarms": op.get("counters", {}).get("alarms"),
+        "rtt_echo_p50_ms": op.get("rtt_echo_ms", {}).get("p50"),
+        "remote_lost": rem.get("counters", {}).get("lost"),
+        "operator_lost": op.get("counters", {}).get("lost"),
+        "max_command_step_m": rem.get("max_command_step_m"),
+    }
+
+
+def run_live_drawing(cond: Any, out_dir: Path | None = None) -> dict[str, Any]:
+    """One drawing condition live (three processes through the emulator, real time); the
+    same row as :func:`bench.drawing.run_sim` with ``mode = "live"``."""
+    from bench.drawing import _row, pattern_polyline
+    from bench.scoring import score_drawing
+
+    with LiveSession(options_for(cond), out_dir) as live:
+        live.wait_operator()
+        live.stop()
+        res = live.result()
+    pattern = pattern_polyline(cond)
+    score = score_drawing(res.real_xy, res.virtual_xy, pattern, res.real_force_n)
+    row = _row(cond, "live", score.as_dict())
+    row.update(summary_of(res))
+    row["_real_xy"] = res.real_xy.tolist()
+    row["_virtual_xy"] = res.virtual_xy.tolist()
+    return row
+
+
+def copy_outputs(res: LiveResult, dest: Path) -> None:
+    """Copy a session's files into ``dest`` (when it ran in a temporary directory)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for p in res.out_dir.iterdir():
+        if p.is_file():
+            with contextlib.suppress(OSError):
+                shutil.copy2(p, dest / p.name)
