@@ -12,7 +12,15 @@ import typer
 
 from shared.errors import TeleopError
 
-SUITES: tuple[str, ...] = ("report", "transport", "netem", "monitor", "rerun", "operator")
+SUITES: tuple[str, ...] = (
+    "report",
+    "transport",
+    "netem",
+    "monitor",
+    "rerun",
+    "operator",
+    "drawing",
+)
 
 app = typer.Typer(
     name="teleop-bench",

@@ -52,21 +52,33 @@ def segment_lengths(points: np.ndarray, gap_m: float) -> np.ndarray:
     return seg
 
 
-def densify(polyline: np.ndarray, step_m: float = 0.0002, gap_m: float = 0.005) -> np.ndarray:
-    """Resample a polyline (pen lifts kept as breaks) so no two neighbours are farther than step_m."""
-    pts = _as_points(polyline)
-    if len(pts) < 2:
-        return pts
-    out = [pts[:1]]
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
+def densify(
+    polyline: np.ndarray, step_m: float = 0.0002, gap_m: float | None = 0.005
+) -> np.ndarray:
+    """Resample a polyline so no two neighbours of a stroke are farther than ``step_m``.
+
+    Strokes are separated by NaN rows, and also (for sampled ink) by jumps longer than
+    ``gap_m``; ``gap_m=None`` makes every finite segment part of a stroke (a sparse pattern
+    given by its corners)."""
+    arr = np.asarray(polyline, dtype=float).reshape(-1, 2)
+    if len(arr) < 2:
+        return _as_points(arr)
+    out = []
+    for a, b in zip(arr[:-1], arr[1:], strict=True):
+        if not np.isfinite(a).all():
+            continue
+        out.append(a[None, :])
+        if not np.isfinite(b).all():
+            continue
         length = float(np.linalg.norm(b - a))
-        if length > gap_m or length <= step_m:
-            out.append(b[None, :])
+        if (gap_m is not None and length > gap_m) or length <= step_m:
             continue
         n = int(np.ceil(length / step_m))
-        t = np.linspace(0.0, 1.0, n + 1)[1:, None]
+        t = np.linspace(0.0, 1.0, n + 1)[1:-1, None]
         out.append(a + t * (b - a))
-    return np.concatenate(out)
+    if np.isfinite(arr[-1]).all():
+        out.append(arr[-1][None, :])
+    return np.concatenate(out) if out else np.zeros((0, 2))
 
 
 def _distances(from_pts: np.ndarray, to_pts: np.ndarray) -> np.ndarray:
@@ -98,12 +110,12 @@ def score_drawing(
 ) -> DrawingScore:
     """Score real ink against virtual ink (and the nominal pattern).
 
-    ``pattern`` is the nominal pen-down polyline (pen lifts as jumps > gap_m); it is densified
-    before distances are taken, so sparse corner points are fine.
+    ``pattern`` is the nominal pen-down polyline, strokes separated by NaN rows; it is
+    densified before distances are taken, so corner points are enough.
     """
     real = _as_points(real_ink)
     virtual = _as_points(virtual_ink)
-    reference = densify(pattern, gap_m=gap_m)
+    reference = densify(pattern, gap_m=None)
     virtual_dense = densify(virtual, gap_m=gap_m)
 
     err = _distances(real, virtual_dense)

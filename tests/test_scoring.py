@@ -62,7 +62,7 @@ def test_pen_lifts_do_not_count_as_length() -> None:
 
 def test_sparse_pattern_is_densified() -> None:
     square = np.array([[0, 0], [0.1, 0], [0.1, 0.1], [0, 0.1], [0, 0]], dtype=float)
-    dense = densify(square, step_m=0.001, gap_m=1.0)
+    dense = densify(square, step_m=0.001, gap_m=None)
     assert len(dense) > 400
     steps = np.linalg.norm(np.diff(dense, axis=0), axis=1)
     assert steps.max() <= 0.001 + 1e-12
@@ -82,3 +82,14 @@ def test_non_finite_points_are_ignored() -> None:
     real = np.vstack([line(0.0, 0.1), [[np.nan, 0.0]]])
     s = score_drawing(real, virtual, virtual)
     assert s.mean_error_mm == pytest.approx(0.0, abs=1e-9)
+
+
+def test_pattern_strokes_are_separated_by_nan_rows_and_densified_whole() -> None:
+    two = np.array([[0, 0], [0.1, 0], [np.nan, np.nan], [0, 0.05], [0.1, 0.05]], dtype=float)
+    dense = densify(two, step_m=0.001, gap_m=None)
+    assert np.isfinite(dense).all()
+    # no segment joins the strokes, and each stroke is sampled every millimetre
+    assert len(dense) == 2 * 101
+    real = np.column_stack([np.linspace(0, 0.1, 51), np.full(51, 0.05)])
+    s = score_drawing(real, real, two)
+    assert s.pattern_error_mm == pytest.approx(0.0, abs=1e-9)

@@ -1,0 +1,440 @@
+"""``teleop-bench drawing``: the published drawing experiment (spec 02, 07: E2 and E4).
+
+A scripted operator draws the square with its inscribed circle on the *twin* whiteboard (it
+follows the pattern in the twin board's frame, as a person follows a moving board); the remote
+robot replays the motion τ later on the *real* board, which slides and tilts. Real ink (in the
+real board's frame) is scored against the operator's virtual ink (in the twin board's frame),
+with and without the demonstration-mismatch algorithm, across network delay, measurement delay
+and packet loss.
+
+Two modes:
+
+- **sim** (default): the real :class:`~operator_daemon.core.OperatorCore` and
+  :class:`~remote_daemon.core.RemoteCore` in one process over a
+  :class:`~shared.transport.MemoryNetwork` whose links are the emulator's seeded impairment
+  model (:mod:`netem.model`), stepped 1 ms at a time on a simulated clock: fast, deterministic,
+  for sweeps. Conditions run in parallel worker processes.
+- **live** (``--live``): both daemons as processes over real Zenoh through the
+  ``teleop-netem`` proxy, in real time (:mod:`bench.live`).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import itertools
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+
+from bench.results import make_result, print_metrics, write_json
+from bench.scoring import score_drawing
+from shared.errors import ConfigError
+
+SIM_REMOTE_OFFSET_NS = 7_000_000_000  # the remote's clock runs 7 s ahead: offsets must not matter
+
+
+@dataclass(frozen=True, slots=True)
+class BoardMotion:
+    """How the real board moves (overrides of the scene's motion law)."""
+
+    amplitude_m: float = 0.05
+    speed_m_s: float = 0.05
+    profile: str = "triangle"
+    tilt_deg: float = 5.0
+    tilt_period_s: float = 10.0
+    motion_file: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Condition:
+    """One cell of the sweep."""
+
+    network_delay_ms: float = 0.0
+    measurement_delay_ms: float = 0.0
+    algorithm: bool = True
+    loss_pct: float = 0.0
+    loss_model: str = "bernoulli"
+    profile: str = "ideal"
+    both_directions: bool = True
+    seed: int = 1
+    pattern: str = "square-circle"
+    path_csv: str | None = None
+    board: BoardMotion = BoardMotion()
+    side_m: float = 0.10
+    drawing_speed_m_s: float = 0.05
+    duration_s: float | None = None
+
+    def label(self) -> str:
+        alg = "on" if self.algorithm else "off"
+        loss = f"_loss{self.loss_pct:g}{self.loss_model[0]}" if self.loss_pct else ""
+        return (
+            f"d{self.network_delay_ms:g}_m{self.measurement_delay_ms:g}_alg{alg}{loss}"
+            f"_{self.profile}"
+        )
+
+
+def _link_profile(cond: Condition) -> Any:
+    from netem.profiles import get, profile_with
+
+    base = get(cond.profile)
+    prof = profile_with(
+        base,
+        delay_ms=cond.network_delay_ms or None,
+        loss_pct=cond.loss_pct if cond.loss_pct else None,
+        loss_model=cond.loss_model,  # type: ignore[arg-type]
+    )
+    if not cond.both_directions and cond.network_delay_ms:
+        # the published set-up delayed only operator → remote
+        prof = prof.model_copy(update={"b_to_a": base.b_to_a})
+    return prof
+
+
+def pattern_polyline(cond: Condition) -> np.ndarray:
+    """The nominal pen-down pattern in the board frame (pen lifts as NaN breaks)."""
+    from operator_daemon.patterns import CsvPath, square_circle_strokes
+
+    if cond.path_csv is not None:
+        path = CsvPath.load(Path(cond.path_csv))
+        pts = []
+        for i in range(int(path.duration_s * 1000) + 1):
+            s = path.sample(i / 1000)
+            pts.append((s.x_m, s.y_m) if s.pen_down else (np.nan, np.nan))
+        return np.asarray(pts, dtype=float)
+    strokes = square_circle_strokes(cond.side_m)
+    rows: list[tuple[float, float]] = []
+    for stroke in strokes:
+        rows.extend(stroke)
+        rows.append((np.nan, np.nan))
+    return np.asarray(rows, dtype=float)
+
+
+def _with_breaks(points: np.ndarray) -> np.ndarray:
+    return points[np.isfinite(points).all(axis=1)] if len(points) else points
+
+
+def run_sim(cond: Condition) -> dict[str, Any]:
+    """Run one condition in simulated time; return its spec-08 row plus the raw ink."""
+    from bench.sim import SimSession
+
+    started = time.monotonic()
+    with SimSession.for_drawing(cond, _link_profile(cond)) as sim:
+        sim.run()
+        real = sim.real_ink()
+        virtual = sim.virtual_ink()
+        extra = sim.summary()
+    pattern = pattern_polyline(cond)
+    score = score_drawing(real["xy"], virtual["xy"], pattern, real["force_n"])
+    row = _row(cond, "sim", score.as_dict())
+    row.update({"wall_s": round(time.monotonic() - started, 2), **extra})
+    row["_real_xy"] = real["xy"].tolist()
+    row["_virtual_xy"] = virtual["xy"].tolist()
+    return row
+
+
+def _row(cond: Condition, mode: str, score: dict[str, float]) -> dict[str, Any]:
+    return {
+        "mode": mode,
+        "pattern": cond.pattern if cond.path_csv is None else cond.path_csv,
+        "network_delay_ms": cond.network_delay_ms,
+        "measurement_delay_ms": cond.measurement_delay_ms,
+        "algorithm": cond.algorithm,
+        "loss_pct": cond.loss_pct,
+        "loss_model": cond.loss_model,
+        "profile": cond.profile,
+        "both_directions": cond.both_directions,
+        "board_speed_m_s": cond.board.speed_m_s,
+        "seed": cond.seed,
+        **{k: round(v, 4) if np.isfinite(v) else None for k, v in score.items()},
+    }
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ConfigError(f"expected a comma-separated list of numbers, got {text!r}") from None
+
+
+def _bools(text: str) -> list[bool]:
+    out = []
+    for x in text.split(","):
+        x = x.strip().lower()
+        if x in {"on", "true", "1", "yes"}:
+            out.append(True)
+        elif x in {"off", "false", "0", "no"}:
+            out.append(False)
+        elif x:
+            raise ConfigError(f"--algorithm takes on,off; got {x!r}")
+    return out
+
+
+def conditions(
+    delays: Sequence[float],
+    meas: Sequence[float],
+    algorithms: Sequence[bool],
+    losses: Sequence[float],
+    base: Condition,
+) -> list[Condition]:
+    out = []
+    for d, m, a, loss in itertools.product(delays, meas, algorithms, losses):
+        out.append(
+            replace(base, network_delay_ms=d, measurement_delay_ms=m, algorithm=a, loss_pct=loss)
+        )
+    return out
+
+
+def plot_drawings(
+    rows: Sequence[dict[str, Any]], cond_pattern: np.ndarray, out_dir: Path
+) -> list[Path]:
+    """One PNG per (network delay) with the algorithm on and off side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from bench.results import git_commit, machine
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    made = []
+    by_key: dict[tuple[float, float, float, str], dict[bool, dict[str, Any]]] = {}
+    for r in rows:
+        key = (r["network_delay_ms"], r["measurement_delay_ms"], r["loss_pct"], r["mode"])
+        by_key.setdefault(key, {})[r["algorithm"]] = r
+    mach = machine()
+    stamp = f"teleop-bench drawing · commit {(git_commit() or 'unknown')[:12]} · {mach['cpus']} CPUs {mach['platform']}"
+    for (delay, meas, loss, mode), pair in sorted(by_key.items()):
+        fig, axes = plt.subplots(1, 2, figsize=(8, 4.2), sharex=True, sharey=True)
+        for ax, alg in zip(axes, (False, True), strict=True):
+            cell = pair.get(alg)
+            ax.plot(
+                cond_pattern[:, 0] * 1e3,
+                cond_pattern[:, 1] * 1e3,
+                color="0.8",
+                lw=3,
+                label="pattern",
+            )
+            if cell is not None:
+                r = cell
+                v = np.asarray(r.get("_virtual_xy") or np.zeros((0, 2)))
+                w = np.asarray(r.get("_real_xy") or np.zeros((0, 2)))
+                if len(v):
+                    ax.plot(
+                        v[:, 0] * 1e3,
+                        v[:, 1] * 1e3,
+                        ",",
+                        color="tab:blue",
+                        label="virtual ink (twin)",
+                    )
+                if len(w):
+                    ax.plot(
+                        w[:, 0] * 1e3, w[:, 1] * 1e3, ",", color="tab:red", label="real ink (robot)"
+                    )
+                ax.set_title(
+                    f"algorithm {'on' if alg else 'off'}: mean {r['mean_error_mm']} mm, "
+                    f"cover {r['coverage_2mm_pct']} %",
+                    fontsize=8,
+                )
+            ax.set_aspect("equal")
+            ax.set_xlabel("board x (mm)")
+        axes[0].set_ylabel("board y (mm)")
+        axes[1].legend(fontsize=6, loc="lower right", markerscale=20)
+        fig.suptitle(
+            f"{mode}: network delay {delay:g} ms, measurement delay {meas:g} ms, loss {loss:g} %",
+            fontsize=9,
+        )
+        fig.text(0.01, 0.01, stamp, fontsize=6)
+        path = out_dir / f"drawing_{mode}_d{delay:g}_m{meas:g}_l{loss:g}.png"
+        fig.tight_layout(rect=(0, 0.03, 1, 0.95))
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        made.append(path)
+    return made
+
+
+def _check_targets(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The issue's must-show targets, printed as met / MISSED."""
+    lines = []
+    sim = [
+        r
+        for r in rows
+        if r["mode"] == "sim" and not r["loss_pct"] and r["measurement_delay_ms"] == 0
+    ]
+    on = {r["network_delay_ms"]: r for r in sim if r["algorithm"]}
+    off = {r["network_delay_ms"]: r for r in sim if not r["algorithm"]}
+    for d, r in sorted(on.items()):
+        ok = (r["mean_error_mm"] or 1e9) <= 1.0 and (r["coverage_2mm_pct"] or 0) >= 95.0
+        lines.append(
+            f"with algorithm at {d:g} ms: mean {r['mean_error_mm']} mm (≤ 1), coverage "
+            f"{r['coverage_2mm_pct']} % (≥ 95) → {'met' if ok else 'MISSED'}"
+        )
+    if 100.0 in on and 100.0 in off:
+        ratio = (off[100.0]["mean_error_mm"] or 0) / max(on[100.0]["mean_error_mm"] or 1e-9, 1e-9)
+        lines.append(
+            f"without/with at 100 ms: {ratio:.1f}× (≥ 5) → {'met' if ratio >= 5 else 'MISSED'}"
+        )
+    lossy = [r for r in rows if r["algorithm"] and r["loss_pct"] >= 50 and r["mode"] == "sim"]
+    for r in lossy:
+        base = on.get(r["network_delay_ms"])
+        if base and base["mean_error_mm"]:
+            ratio = (r["mean_error_mm"] or 1e9) / base["mean_error_mm"]
+            lines.append(
+                f"{r['loss_pct']:g} % {r['loss_model']} loss at {r['network_delay_ms']:g} ms: "
+                f"{ratio:.2f}× the no-loss error (≤ 1.5) → {'met' if ratio <= 1.5 else 'MISSED'}"
+            )
+    return lines
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("drawing")
+    def drawing(
+        quick: bool = typer.Option(
+            False, "--quick", help="a small sweep that finishes in under 60 s"
+        ),
+        pattern: str = typer.Option("square-circle", help="built-in reference pattern"),
+        path: Path | None = typer.Option(
+            None, "--path", help="reference path CSV (t_s,x_m,y_m,z_m[,engage]) in the board frame"
+        ),
+        side_m: float = typer.Option(0.10, help="side of the square (m)"),
+        drawing_speed_m_s: float = typer.Option(0.05, help="operator drawing speed (m/s)"),
+        board_amplitude_m: float = typer.Option(0.05, help="lead-screw amplitude of the board (m)"),
+        board_speed_m_s: float = typer.Option(0.05, help="lead-screw speed of the board (m/s)"),
+        board_profile: str = typer.Option("triangle", help="lead-screw profile: triangle|sine"),
+        tilt_deg: float = typer.Option(5.0, help="tilt amplitude of the board (degrees)"),
+        tilt_period_s: float = typer.Option(10.0, help="tilt period (s)"),
+        motion_file: Path | None = typer.Option(
+            None, help="board motion file (overrides the above)"
+        ),
+        network_delay_ms: str = typer.Option(
+            "0,25,50,100,150,200", help="added one-way delays (ms), comma-separated"
+        ),
+        measurement_delay_ms: str = typer.Option(
+            "0,20", help="observer measurement delays (ms), comma-separated"
+        ),
+        algorithm: str = typer.Option("on,off", help="demonstration-mismatch algorithm: on,off"),
+        loss: str = typer.Option("0", help="packet loss rates (%), comma-separated"),
+        loss_model: str = typer.Option("bernoulli", help="bernoulli|gilbert-elliott"),
+        loss_delay_ms: float = typer.Option(
+            50.0, help="network delay of the lossy conditions (ms)"
+        ),
+        profile: str = typer.Option("ideal", help="emulator profile the delay/loss are added to"),
+        one_way: bool = typer.Option(
+            False, "--one-way", help="delay only operator → remote (the published set-up)"
+        ),
+        seed: int = typer.Option(1, help="seed of the link model and observer noise"),
+        live: bool = typer.Option(
+            False, "--live", help="run the daemons as processes over Zenoh through the proxy"
+        ),
+        workers: int = typer.Option(
+            max(1, min(2, os.cpu_count() or 1)), help="parallel sim workers"
+        ),
+        json_path: Path | None = typer.Option(None, "--json", help="write the spec-08 result here"),
+        figures: Path | None = typer.Option(None, "--figures", help="write drawing PNGs here"),
+    ) -> None:
+        """E2/E4: drawing error on a moving whiteboard vs network delay, measurement delay and
+        loss, with and without the demonstration-mismatch algorithm."""
+        if loss_model not in {"bernoulli", "gilbert-elliott"}:
+            raise ConfigError(
+                f"--loss-model must be bernoulli or gilbert-elliott, got {loss_model!r}"
+            )
+        started = _dt.datetime.now(_dt.UTC)
+        board = BoardMotion(
+            board_amplitude_m,
+            board_speed_m_s,
+            board_profile,
+            tilt_deg,
+            tilt_period_s,
+            str(motion_file) if motion_file else None,
+        )
+        base = Condition(
+            profile=profile,
+            both_directions=not one_way,
+            seed=seed,
+            pattern=pattern,
+            path_csv=str(path) if path else None,
+            board=board,
+            side_m=side_m,
+            drawing_speed_m_s=drawing_speed_m_s,
+            loss_model=loss_model,
+        )
+        delays, meas, algs, losses = (
+            _floats(network_delay_ms),
+            _floats(measurement_delay_ms),
+            _bools(algorithm),
+            _floats(loss),
+        )
+        if quick:  # fewer conditions, drawn twice as fast
+            delays, meas, losses = [0.0, 100.0, 200.0], [0.0], [0.0]
+            base = replace(
+                base, drawing_speed_m_s=max(drawing_speed_m_s, 0.1), side_m=min(side_m, 0.06)
+            )
+        conds = conditions(delays, meas, algs, [0.0], base)
+        lossy = [x for x in (losses if not quick else [50.0]) if x > 0]
+        conds += conditions([loss_delay_ms], [0.0], [True], lossy, base)
+        if quick:
+            conds.append(replace(base, network_delay_ms=loss_delay_ms))
+        conds = list(dict.fromkeys(conds))
+        if live:
+            from bench.live import run_live_drawing
+
+            rows = [run_live_drawing(c) for c in conds]
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                rows = list(pool.map(run_sim, conds))
+        for r in rows:
+            typer.echo(
+                f"{r['mode']} delay {r['network_delay_ms']:>5g} ms meas {r['measurement_delay_ms']:>3g} ms "
+                f"alg {'on ' if r['algorithm'] else 'off'} loss {r['loss_pct']:>3g}% → mean "
+                f"{r['mean_error_mm']} mm max {r['max_error_mm']} mm cover {r['coverage_2mm_pct']} % "
+                f"force {r['force_mean_n']}/{r['force_peak_n']} N ({r.get('wall_s')} s)"
+            )
+        for line in _check_targets(rows):
+            typer.echo(line)
+        if figures is not None:
+            pts = pattern_polyline(base)
+            plot_drawings(rows, pts, figures)
+        public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
+        on = [r for r in public if r["algorithm"] and not r["loss_pct"] and r["mode"] == "sim"]
+        off = [r for r in public if not r["algorithm"] and not r["loss_pct"] and r["mode"] == "sim"]
+        metrics = {
+            "conditions": float(len(public)),
+            "max_mean_error_mm_algorithm_on": max(
+                (r["mean_error_mm"] or np.nan for r in on), default=np.nan
+            ),
+            "min_coverage_pct_algorithm_on": min(
+                (r["coverage_2mm_pct"] or np.nan for r in on), default=np.nan
+            ),
+            "max_mean_error_mm_algorithm_off": max(
+                (r["mean_error_mm"] or np.nan for r in off), default=np.nan
+            ),
+        }
+        result = make_result(
+            "drawing",
+            quick=quick,
+            params={
+                "delays_ms": delays,
+                "measurement_delays_ms": meas,
+                "algorithm": algs,
+                "loss_pct": losses,
+                "loss_model": loss_model,
+                "loss_delay_ms": loss_delay_ms,
+                "profile": profile,
+                "one_way": one_way,
+                "seed": seed,
+                "live": live,
+                "board": asdict(board),
+                "side_m": side_m,
+                "drawing_speed_m_s": drawing_speed_m_s,
+            },
+            metrics=metrics,
+            rows=public,
+            started_at=started,
+        )
+        print_metrics(result)
+        write_json(result, json_path)
