@@ -319,7 +319,9 @@ def register(app: typer.Typer) -> None:
         ),
         algorithm: str = typer.Option("on,off", help="demonstration-mismatch algorithm: on,off"),
         loss: str = typer.Option("0", help="packet loss rates (%), comma-separated"),
-        loss_model: str = typer.Option("bernoulli", help="bernoulli|gilbert-elliott"),
+        loss_model: str = typer.Option(
+            "bernoulli", help="loss models of the lossy conditions: bernoulli,gilbert-elliott"
+        ),
         loss_delay_ms: float = typer.Option(
             50.0, help="network delay of the lossy conditions (ms)"
         ),
@@ -339,10 +341,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """E2/E4: drawing error on a moving whiteboard vs network delay, measurement delay and
         loss, with and without the demonstration-mismatch algorithm."""
-        if loss_model not in {"bernoulli", "gilbert-elliott"}:
-            raise ConfigError(
-                f"--loss-model must be bernoulli or gilbert-elliott, got {loss_model!r}"
-            )
+        models = [m.strip() for m in loss_model.split(",") if m.strip()]
+        for m in models:
+            if m not in {"bernoulli", "gilbert-elliott"}:
+                raise ConfigError(f"--loss-model takes bernoulli and/or gilbert-elliott, got {m!r}")
         started = _dt.datetime.now(_dt.UTC)
         board = BoardMotion(
             board_amplitude_m,
@@ -361,7 +363,7 @@ def register(app: typer.Typer) -> None:
             board=board,
             side_m=side_m,
             drawing_speed_m_s=drawing_speed_m_s,
-            loss_model=loss_model,
+            loss_model=models[0],
         )
         delays, meas, algs, losses = (
             _floats(network_delay_ms),
@@ -376,7 +378,8 @@ def register(app: typer.Typer) -> None:
             )
         conds = conditions(delays, meas, algs, [0.0], base)
         lossy = [x for x in (losses if not quick else [50.0]) if x > 0]
-        conds += conditions([loss_delay_ms], [0.0], [True], lossy, base)
+        for m in models:
+            conds += conditions([loss_delay_ms], [0.0], [True], lossy, replace(base, loss_model=m))
         if quick:
             conds.append(replace(base, network_delay_ms=loss_delay_ms))
         conds = list(dict.fromkeys(conds))

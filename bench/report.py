@@ -27,7 +27,7 @@ REPORT_SUITES: dict[str, list[str]] = {
     "transport": [],
     "netem": [],
     "loops": [],
-    "drawing": [],
+    "drawing": ["--loss", "10,25,50", "--loss-model", "bernoulli,gilbert-elliott"],
     "monitor": [],
     "rerun": [],
 }
