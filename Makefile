@@ -27,5 +27,8 @@ test: lint typecheck
 unit: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not integration"
 
+demo: $(STAMP)
+	$(BIN)/teleop-bench demo
+
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -20,6 +20,8 @@ SUITES: tuple[str, ...] = (
     "rerun",
     "operator",
     "drawing",
+    "loops",
+    "demo",
 )
 
 app = typer.Typer(

@@ -1,0 +1,277 @@
+"""``teleop-bench demo`` (``make demo``): the main job, end to end, in about 30 s.
+
+Starts ``teleop-remote``, the ``teleop-netem`` emulator (``5g-single`` by default) and
+``teleop-operator`` as three processes on loopback (:class:`bench.live.LiveSession`: the
+operator reaches the remote only through the emulator), lets the scripted operator draw the
+square with its inscribed circle on the twin of the moving whiteboard while the robot draws
+on the real one, shows a progress display, stops everything cleanly (SIGINT) and prints a
+summary: drawing error (real ink against the operator's virtual ink, in the board frames),
+loop latencies A/B/C, RTT, one-way delays, loss, jitter-buffer stats, monitor interventions,
+and where the recordings (two ``.rrd`` files) and a drawing PNG were written
+(``runs/demo-<timestamp>/``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+DEFAULT_DIR = Path("runs")
+
+
+def _fmt(v: Any, unit: str = "", nd: int = 2) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}{unit}"
+    return f"{v}{unit}"
+
+
+def _operator_state(lines: list[str], flowing: bool) -> str:
+    """The operator's state as its log shows it: ALARM after an "ALARM" line until "alarm
+    over"; otherwise RUNNING once remote kinematics flow through the emulator, else WAITING
+    (the daemon writes its exact state only to --stats-json, at exit)."""
+    state = "RUNNING" if flowing else "WAITING"
+    for line in lines:
+        if "ALARM" in line:
+            state = "ALARM"
+        elif "alarm over" in line:
+            state = "RUNNING"
+    return state
+
+
+def _proxy_progress(path: Path) -> tuple[str, bool]:
+    """A one-line summary of the emulator's counters, and whether remote → operator
+    packets flow."""
+    try:
+        snap = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return "emulator: starting", False
+    fwd = snap.get("forwarders", [])
+    up = sum(f["a_to_b"]["packets"] for f in fwd)
+    down = sum(f["b_to_a"]["packets"] for f in fwd)
+    drop = sum(
+        f[d]["dropped_loss"] + f[d]["dropped_queue"] for f in fwd for d in ("a_to_b", "b_to_a")
+    )
+    return f"packets op→remote {up}, remote→op {down}, dropped {drop}", down > 0
+
+
+def plot_drawing(res: Any, pattern: np.ndarray, path: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    ax.plot(pattern[:, 0] * 1e3, pattern[:, 1] * 1e3, color="0.8", lw=4, label="pattern")
+    if len(res.virtual_xy):
+        v = res.virtual_xy * 1e3
+        ax.plot(v[:, 0], v[:, 1], ".", ms=1, color="tab:blue", label="virtual ink (twin)")
+    if len(res.real_xy):
+        w = res.real_xy * 1e3
+        ax.plot(w[:, 0], w[:, 1], ".", ms=1, color="tab:red", label="real ink (robot)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("board x (mm)")
+    ax.set_ylabel("board y (mm)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="upper right", markerscale=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def summary_lines(res: Any, score: dict[str, float], loops: dict[str, float]) -> list[str]:
+    """The demo's summary, one line per quantity (also what docs/e2e.md explains)."""
+    op, rem = res.operator_stats, res.remote_stats
+    proxy = res.proxy_stats or {}
+    lines = [
+        "drawing (real ink vs the operator's virtual ink, board frames):",
+        f"  mean error {_fmt(score.get('mean_error_mm'), ' mm', 3)}, max "
+        f"{_fmt(score.get('max_error_mm'), ' mm', 3)}, coverage within 2 mm "
+        f"{_fmt(score.get('coverage_2mm_pct'), ' %', 1)}, vs the nominal pattern "
+        f"{_fmt(score.get('pattern_error_mm'), ' mm', 3)}",
+        f"  false contact {_fmt(score.get('false_contact_mm'), ' mm', 1)}, lost contact "
+        f"{_fmt(score.get('lost_contact_mm'), ' mm', 1)}, force mean/peak "
+        f"{_fmt(score.get('force_mean_n'), ' N')} / {_fmt(score.get('force_peak_n'), ' N')}",
+        f"  ink points: real {len(res.real_xy)}, virtual {len(res.virtual_xy)}",
+        "loop latencies (p50 / p95 / p99):",
+    ]
+    for name, what in (
+        ("a", "A device → force (operator)"),
+        ("b", "B operator action → robot → twin updated"),
+        ("c", "C object moves → robot controller sees it"),
+    ):
+        lines.append(
+            f"  {what}: {_fmt(loops.get(f'loop_{name}_p50_ms'), '', 2)} / "
+            f"{_fmt(loops.get(f'loop_{name}_p95_ms'), '', 2)} / "
+            f"{_fmt(loops.get(f'loop_{name}_p99_ms'), ' ms', 2)}"
+        )
+    rtt = op.get("rtt_echo_ms", {})
+    clock = op.get("clock", {})
+    lines.append(
+        f"RTT (echo of operator samples): p50 {_fmt(rtt.get('p50'), ' ms')}, p99 "
+        f"{_fmt(rtt.get('p99'), ' ms')}; clock probe RTT {_fmt(clock.get('probe_rtt_ms'), ' ms')}, "
+        f"offset {_fmt(clock.get('offset_ms'), ' ms', 3)}"
+    )
+    lines.append(
+        f"one-way (split with the clock offset): operator → remote "
+        f"{_fmt(loops.get('loop_b_op_send_to_remote_arrival_p50_ms'), ' ms')}, remote → operator "
+        f"{_fmt(loops.get('loop_b_remote_publish_to_op_arrival_p50_ms'), ' ms')} (p50)"
+    )
+    for f in proxy.get("forwarders", []):
+        for d, label in (("a_to_b", "op → remote"), ("b_to_a", "remote → op")):
+            s = f[d]
+            n = s["packets"] or 0
+            dropped = (s["dropped_loss"] or 0) + (s["dropped_queue"] or 0)
+            lines.append(
+                f"emulator {proxy.get('profile')} {f['proto']} {label}: {n} packets, "
+                f"lost {dropped} ({100.0 * dropped / n if n else 0.0:.1f} %), delay p50 "
+                f"{_fmt(s.get('delay_p50_ms'), ' ms')} p99 {_fmt(s.get('delay_p99_ms'), ' ms')}"
+            )
+    for who, st in (("operator", op), ("remote", rem)):
+        js = st.get("jitter", {})
+        c = st.get("counters", {})
+        lines.append(
+            f"jitter buffer ({who}): released {js.get('released')}, lost {js.get('lost')}, "
+            f"late {js.get('late')}, concealed {js.get('concealed')}, target delay "
+            f"{_fmt(js.get('target_delay_ms', (js.get('target_delay_ns') or math.nan) / 1e6), ' ms')}"
+            f"; malformed {c.get('malformed_dropped')}, foreign {c.get('foreign_dropped')}"
+        )
+    rc = rem.get("counters", {})
+    lines.append(
+        f"state monitor: interventions {rc.get('monitor_interventions')}, codes "
+        f"{rem.get('monitor', {}).get('counts') or {}}; watchdog holds {rc.get('watchdog_holds')}; "
+        f"operator alarms {op.get('counters', {}).get('alarms')}"
+    )
+    lines.append(
+        f"loop rates: operator {_fmt(loops.get('operator_rate_hz'), ' Hz', 1)} (period p99 "
+        f"{_fmt(loops.get('operator_period_p99_ms'), ' ms')}), remote "
+        f"{_fmt(loops.get('remote_rate_hz'), ' Hz', 1)} (p99 {_fmt(loops.get('remote_period_p99_ms'), ' ms')})"
+    )
+    return lines
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("demo")
+    def demo(
+        profile: Annotated[
+            str, typer.Option(help="emulator profile (name or .toml)")
+        ] = "5g-single",
+        delay_ms: Annotated[float, typer.Option(help="extra one-way delay (ms)")] = 0.0,
+        loss_pct: Annotated[
+            float | None, typer.Option(help="replace the profile's loss (%)")
+        ] = None,
+        no_algorithm: Annotated[
+            bool, typer.Option("--no-algorithm", help="mismatch algorithm off")
+        ] = False,
+        measurement_delay_ms: Annotated[float, typer.Option(help="observer delay (ms)")] = 0.0,
+        drawing_speed_m_s: Annotated[float, typer.Option(help="operator drawing speed")] = 0.03,
+        side_m: Annotated[float, typer.Option(help="side of the square (m)")] = 0.10,
+        duration_s: Annotated[
+            float | None, typer.Option(help="operator run time (default: the pattern + 3 s)")
+        ] = None,
+        seed: Annotated[int, typer.Option(help="emulator and observer seed")] = 1,
+        out: Annotated[
+            Path | None, typer.Option(help="output directory (default runs/demo-<timestamp>)")
+        ] = None,
+    ) -> None:
+        """Remote + emulator + operator live on loopback: the drawing task, a progress
+        display and a summary (the README's main job)."""
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from bench.drawing import BoardMotion, Condition, pattern_polyline
+        from bench.live import LiveOptions, LiveSession, drawing_duration_s
+        from bench.loops import analyse
+        from bench.scoring import score_drawing
+
+        console = Console()
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = (out or DEFAULT_DIR / f"demo-{stamp}").resolve()
+        dur = duration_s or drawing_duration_s(side_m, drawing_speed_m_s)
+        opts = LiveOptions(
+            profile=profile,
+            delay_ms=delay_ms,
+            loss_pct=loss_pct,
+            seed=seed,
+            algorithm=not no_algorithm,
+            measurement_delay_ms=measurement_delay_ms,
+            duration_s=dur,
+            board=BoardMotion(),
+            side_m=side_m,
+            drawing_speed_m_s=drawing_speed_m_s,
+            session="demo",
+            viz_rrd=True,
+        )
+        console.print(
+            f"[bold]teleop demo[/]: remote + teleop-netem ({profile}"
+            f"{f' +{delay_ms:g} ms' if delay_ms else ''}) + operator on loopback, "
+            f"algorithm {'off' if no_algorithm else 'on'}, {dur:.0f} s → {out_dir}"
+        )
+        t0 = time.monotonic()
+        session = LiveSession(opts, out_dir)
+        try:
+            with console.status("starting the remote, the emulator and the operator…"):
+                session.start()
+            console.print(f"  started in {time.monotonic() - t0:.1f} s")
+            with Progress(
+                TextColumn("[bold]{task.fields[state]}[/]"),
+                BarColumn(),
+                TimeElapsedColumn(),
+                TextColumn("{task.fields[net]}"),
+                console=console,
+                transient=False,
+            ) as progress:
+                task = progress.add_task("draw", total=dur, state="WAITING", net="")
+                run_t0 = time.monotonic()
+                while session.operator_running():
+                    assert session.operator is not None
+                    net, flowing = _proxy_progress(session.files["proxy_stats"])
+                    state = _operator_state(session.operator.stderr_lines, flowing)
+                    progress.update(
+                        task,
+                        completed=min(dur, time.monotonic() - run_t0),
+                        state=f"{state:8s}",
+                        net=net,
+                    )
+                    time.sleep(0.25)
+                progress.update(task, completed=dur)
+            session.wait_operator(timeout_s=30.0)
+            with console.status("stopping…"):
+                session.stop()
+            res = session.result()
+        finally:
+            session.stop()
+        cond = Condition(side_m=side_m, drawing_speed_m_s=drawing_speed_m_s)
+        pattern = pattern_polyline(cond)
+        score = score_drawing(res.real_xy, res.virtual_xy, pattern, res.real_force_n).as_dict()
+        loops, _rows = analyse(res.operator_stats, res.remote_stats)
+        png = plot_drawing(
+            res,
+            pattern,
+            out_dir / "drawing.png",
+            f"{profile}: mean error {_fmt(score.get('mean_error_mm'), ' mm', 3)}, coverage "
+            f"{_fmt(score.get('coverage_2mm_pct'), ' %', 1)}",
+        )
+        (out_dir / "summary.json").write_text(
+            json.dumps({"score": score, "loops": loops}, indent=2, default=str) + "\n"
+        )
+        console.rule("summary")
+        for line in summary_lines(res, score, loops):
+            console.print(line, highlight=False, markup=False)
+        console.rule("files")
+        console.print(f"outputs: {out_dir}", highlight=False)
+        console.print(f"drawing image: {png}", highlight=False)
+        recs = " ".join(str(p) for p in res.recordings)
+        if res.recordings:
+            console.print(f"recordings: {recs}", highlight=False)
+            console.print(f"open them with: .venv/bin/rerun {recs}", highlight=False)
+        console.print(f"done in {time.monotonic() - t0:.0f} s", highlight=False)

@@ -1,0 +1,228 @@
+"""``teleop-bench loops``: E1 — the software-path latencies of loops A, B and C with both
+daemons live on this machine and no added delay (spec 07, spec 08 "loops").
+
+Both daemons run as processes (:class:`bench.live.LiveSession`) drawing the pattern on the
+moving board; by default the operator reaches the remote through the ``teleop-netem`` proxy
+with the ``ideal`` profile (no added delay; the proxy's own forwarding cost is included —
+``--direct`` connects the operator to the remote without it). Every hop is timestamped by the
+daemon it happens in (exported in their ``--stats-json``):
+
+- **A** (device → force, operator only): device sample read → force written to the device,
+  each tick (``OperatorCore.loop_a_ns``, one clock).
+- **B** (operator action → robot executes → observer → twin updated): operator sample *s*
+  sent (operator clock) → arrives at the remote → released by the remote's jitter buffer →
+  first commanded to the robot (the controller tick, 250 Hz) → the first remote sample
+  published from that tick on (robot pose after the command, observed object poses) that the
+  operator's jitter buffer releases into the model updater / twin arrives → twin updated. The total is
+  taken on the operator clock alone (send and twin update both happen there); the two network
+  hops are split with the operator's clock-probe offset estimate (remote − local).
+- **C** (object moves → robot controller sees it, remote only): true-motion time of the
+  observation the controller used → the controller tick using it
+  (``RemoteCore.loop_c_ns()``; includes the measurement delay, 0 here, and the wait for the
+  next 250 Hz controller tick).
+
+Rows: one per loop ``{"loop": "A"|"B"|"C", "latencies_ms": [...], "p50_ms", "p95_ms",
+"p99_ms", "count"}`` (at most 2000 values each, spread evenly over the run, for CDFs) and one
+per loop-B hop. ``--operator-only`` runs the older operator-loop measurement
+(:func:`bench.operator.measure`: the operator against the remote, no drawing).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+
+from bench.results import make_result, print_metrics, write_json
+
+SAMPLE_VALUES = 2000
+MAX_JOIN_GAP_NS = 50_000_000  # a command with no twin input within 50 ms is not counted
+HOPS = (
+    ("op_send_to_remote_arrival", "operator sample sent → arrives at the remote (network)"),
+    ("remote_jitter", "remote arrival → remote jitter-buffer release"),
+    ("remote_to_command", "remote release → robot commanded (controller tick)"),
+    (
+        "remote_publish_to_op_arrival",
+        "command tick → the first remote sample from then on arrives at the operator (network)",
+    ),
+    ("operator_jitter_to_twin", "operator arrival → jitter release → twin updated"),
+)
+
+
+def _pcts(values: np.ndarray) -> dict[str, float]:
+    if len(values) == 0:
+        return {"p50_ms": math.nan, "p95_ms": math.nan, "p99_ms": math.nan}
+    p50, p95, p99 = np.percentile(values, [50, 95, 99])
+    return {"p50_ms": float(p50), "p95_ms": float(p95), "p99_ms": float(p99)}
+
+
+def _spread(values: np.ndarray, n: int = SAMPLE_VALUES) -> list[float]:
+    if len(values) > n:
+        values = values[np.linspace(0, len(values) - 1, n).astype(np.int64)]
+    return [round(float(v), 4) for v in values]
+
+
+def loop_b_hops(
+    operator_stats: dict[str, Any], remote_stats: dict[str, Any]
+) -> dict[str, np.ndarray]:
+    """Join the remote's applied-sample rows with the operator's twin-input rows on the
+    remote sample's send time (= the command tick); every hop and the total, in ms."""
+    rem = np.asarray(remote_stats.get("loop_b_rows") or np.zeros((0, 4)), dtype=np.int64)
+    op = np.asarray(operator_stats.get("twin_in_rows") or np.zeros((0, 3)), dtype=np.int64)
+    empty = {k: np.zeros(0) for k, _ in HOPS} | {"total": np.zeros(0)}
+    if len(rem) == 0 or len(op) == 0:
+        return empty
+    # the twin reflects the command once the first remote sample published at or after the
+    # command tick is taken into it (the one of that very tick may be dropped as late)
+    op = op[np.argsort(op[:, 0], kind="stable")]
+    j = np.searchsorted(op[:, 0], rem[:, 3], side="left")
+    ok = j < len(op)
+    j = np.where(ok, j, 0)
+    ok &= (op[j, 0] - rem[:, 3]) <= MAX_JOIN_GAP_NS
+    if not ok.any():
+        return empty
+    r = rem[ok]
+    o = op[j[ok]]
+    offset_ns = float(operator_stats.get("clock", {}).get("offset_ms") or 0.0) * 1e6
+    op_send, r_arr, r_rel, r_cmd = r[:, 0], r[:, 1], r[:, 2], r[:, 3]
+    o_arr, o_twin = o[:, 1], o[:, 2]
+    return {
+        "op_send_to_remote_arrival": (r_arr - offset_ns - op_send) / 1e6,
+        "remote_jitter": (r_rel - r_arr) / 1e6,
+        "remote_to_command": (r_cmd - r_rel) / 1e6,
+        "remote_publish_to_op_arrival": (o_arr - (r_cmd - offset_ns)) / 1e6,
+        "operator_jitter_to_twin": (o_twin - o_arr) / 1e6,
+        "total": (o_twin - op_send) / 1e6,
+    }
+
+
+def analyse(
+    operator_stats: dict[str, Any], remote_stats: dict[str, Any]
+) -> tuple[dict[str, float], list[dict[str, Any]]]:
+    """Spec-08 "loops" metrics and rows from the two daemons' stats JSONs."""
+    a = np.asarray(operator_stats.get("loop_a_sample_ms") or [], dtype=float)
+    c = np.asarray(remote_stats.get("loop_c_ms", {}).get("sample") or [], dtype=float)
+    hops = loop_b_hops(operator_stats, remote_stats)
+    b = hops["total"]
+    rows: list[dict[str, Any]] = []
+    metrics: dict[str, float] = {}
+    for name, values in (("A", a), ("B", b), ("C", c)):
+        pc = _pcts(values)
+        rows.append({"loop": name, "count": len(values), **pc, "latencies_ms": _spread(values)})
+        low = name.lower()
+        metrics[f"loop_{low}_p50_ms"] = pc["p50_ms"]
+        metrics[f"loop_{low}_p95_ms"] = pc["p95_ms"]
+        metrics[f"loop_{low}_p99_ms"] = pc["p99_ms"]
+        metrics[f"loop_{low}_count"] = float(len(values))
+    # loop A over the whole run (the sample is spread over it; these use every tick)
+    la = operator_stats.get("loop_a", {})
+    if la.get("loop_a_p50_ms") is not None:
+        metrics["loop_a_p50_ms"] = float(la["loop_a_p50_ms"])
+        metrics["loop_a_p99_ms"] = float(la["loop_a_p99_ms"])
+    for key, what in HOPS:
+        pc = _pcts(hops[key])
+        rows.append({"loop": "B", "hop": key, "what": what, "count": len(hops[key]), **pc})
+        metrics[f"loop_b_{key}_p50_ms"] = pc["p50_ms"]
+    op_p = operator_stats.get("period") or {}
+    rem_p = remote_stats.get("period") or {}
+    nan = math.nan
+    metrics.update(
+        {
+            "operator_rate_hz": float(op_p.get("rate_hz") or nan),
+            "operator_period_p99_ms": float(op_p.get("period_p99_ms") or nan),
+            "operator_period_p999_ms": float(op_p.get("period_p999_ms") or nan),
+            "remote_rate_hz": float(rem_p.get("rate_hz") or nan),
+            "remote_period_p99_ms": float(rem_p.get("period_p99_ms") or nan),
+            "remote_period_p999_ms": float(rem_p.get("period_p999_ms") or nan),
+            "clock_offset_ms": float(operator_stats.get("clock", {}).get("offset_ms") or nan),
+            "clock_probe_rtt_ms": float(operator_stats.get("clock", {}).get("probe_rtt_ms") or nan),
+            "rtt_echo_p50_ms": float(operator_stats.get("rtt_echo_ms", {}).get("p50") or nan),
+        }
+    )
+    return metrics, rows
+
+
+def measure_live(
+    duration_s: float, *, direct: bool = False, profile: str = "ideal"
+) -> tuple[dict[str, float], list[dict[str, Any]], dict[str, Any]]:
+    """Run both daemons live for ``duration_s`` (the drawing task) and analyse them."""
+    from bench.drawing import BoardMotion
+    from bench.live import LiveOptions, LiveSession
+
+    opts = LiveOptions(
+        profile=profile,
+        duration_s=duration_s,
+        board=BoardMotion(),
+        session="bench-loops",
+        direct=direct,
+    )
+    with LiveSession(opts) as live:
+        live.wait_operator()
+        live.stop()
+        res = live.result()
+    metrics, rows = analyse(res.operator_stats, res.remote_stats)
+    metrics["wall_s"] = res.wall_s
+    proxy = res.proxy_stats or {}
+    return metrics, rows, proxy
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("loops")
+    def loops_cmd(
+        quick: Annotated[bool, typer.Option("--quick", help="12 s instead of 30 s.")] = False,
+        duration_s: Annotated[
+            float | None, typer.Option("--duration-s", help="Override the duration.")
+        ] = None,
+        direct: Annotated[
+            bool, typer.Option("--direct", help="Operator → remote without the ideal proxy.")
+        ] = False,
+        operator_only: Annotated[
+            bool,
+            typer.Option(
+                "--operator-only", help="Only the operator loop (bench.operator.measure)."
+            ),
+        ] = False,
+        json_path: Annotated[
+            Path | None, typer.Option("--json", help="Write spec-08 JSON here.")
+        ] = None,
+    ) -> None:
+        """E1: loops A, B, C with both daemons live, no added delay (p50/p95/p99 and CDF rows)."""
+        started = _dt.datetime.now(_dt.UTC)
+        t0 = time.monotonic()
+        dur = duration_s or (12.0 if quick else 30.0)
+        rows: list[dict[str, Any]] = []
+        if operator_only:
+            from bench.operator import measure
+
+            metrics, _ = measure(dur)
+            path = "operator-only (teleop-remote, direct)"
+        else:
+            metrics, rows, _proxy = measure_live(dur, direct=direct)
+            path = "direct" if direct else "through teleop-netem proxy, profile ideal"
+        result = make_result(
+            "loops",
+            quick=quick,
+            params={"duration_s": dur, "path": path, "task": "drawing on the moving board"},
+            metrics=metrics,
+            rows=rows,
+            started_at=started,
+        )
+        print_metrics(result)
+        for line in targets(metrics):
+            typer.echo(line)
+        typer.echo(f"({time.monotonic() - t0:.0f} s, {path})")
+        write_json(result, json_path)
+
+
+def targets(metrics: dict[str, float]) -> list[str]:
+    out = []
+    for key, bound in (("loop_b_p50_ms", 7.36), ("loop_c_p50_ms", 5.12)):
+        v = metrics.get(key, math.nan)
+        ok = v <= bound
+        out.append(f"{key} = {v:.3f} ms (published mean {bound} ms) → {'met' if ok else 'MISSED'}")
+    return out
