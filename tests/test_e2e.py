@@ -1,0 +1,124 @@
+"""End to end: teleop-remote, the teleop-netem proxy and teleop-operator as three real
+processes over real Zenoh on loopback, the operator reaching the remote only through the
+proxy (bench.live.LiveSession: free ports, scouting off, readiness lines / ready file).
+
+Waits are conditions with deadlines (stdout/stderr lines, the proxy's stats file, process
+exit); the drawing patterns are shortened (small side, higher speed) to keep the file short.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from bench.drawing import BoardMotion, Condition
+from bench.live import (
+    LiveOptions,
+    LiveSession,
+    drawing_duration_s,
+    options_for,
+    run_live_drawing,
+)
+from shared.testing import wait_until
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
+
+SIDE_M = 0.05
+SPEED_M_S = 0.08  # the short pattern: ≈ 4.5 s of pen-down drawing
+
+
+def _proxy_down_packets(path: Path) -> int:
+    try:
+        snap = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return 0
+    return sum(int(f["b_to_a"]["packets"] or 0) for f in snap.get("forwarders", []))
+
+
+def test_live_drawing_through_the_proxy_has_bounded_error() -> None:
+    row = run_live_drawing(Condition(side_m=SIDE_M, drawing_speed_m_s=SPEED_M_S, seed=3))
+    assert row["mode"] == "live"
+    assert row["real_ink_points"] > 200 and row["virtual_ink_points"] > 200
+    assert row["mean_error_mm"] is not None and row["mean_error_mm"] < 2.0, row
+    assert row["coverage_2mm_pct"] is not None and row["coverage_2mm_pct"] > 80.0, row
+    assert row["alarms"] == 0 or row["alarms"] == 1, row  # at most the start-up one
+    assert len(row["_real_xy"]) == row["real_ink_points"]
+
+
+def test_remote_killed_alarm_rejoin_rebuild_and_no_jump(tmp_path: Path) -> None:
+    opts = LiveOptions(
+        duration_s=drawing_duration_s(SIDE_M, SPEED_M_S) + 8.0,
+        board=BoardMotion(),
+        side_m=SIDE_M,
+        drawing_speed_m_s=SPEED_M_S,
+        session="e2e-kill",
+    )
+    with LiveSession(opts, tmp_path) as live:
+        stats = live.files["proxy_stats"]
+        # kinematics flow through the proxy: the operator is RUNNING on the remote's stream
+        assert wait_until(lambda: _proxy_down_packets(stats) > 1000, timeout_s=30.0, interval_s=0.1)
+        first = live.remote
+        assert first is not None
+        live.kill_remote()
+        assert first.proc.returncode == -9
+        assert live.operator is not None
+        op = live.operator
+        assert wait_until(
+            lambda: any("ALARM" in line for line in op.stderr_lines),
+            timeout_s=10.0,
+            interval_s=0.05,
+        ), op.stderr_lines[-10:]
+        live.start_remote()  # a new process: a new epoch, same ports
+        assert wait_until(
+            lambda: any("alarm over" in line for line in op.stderr_lines),
+            timeout_s=30.0,
+            interval_s=0.05,
+        ), op.stderr_lines[-10:]
+        live.wait_operator()
+        live.stop()
+        res = live.result()
+    ops = res.operator_stats
+    assert ops["counters"]["alarms"] >= 1
+    # the twin was rebuilt from the new remote's snapshot
+    assert ops["twin"]["rebuilds"] >= 1 or ops["counters"].get("remote_restarts", 0) >= 1, ops
+    assert ops["twin"]["objects"] >= 2
+    rem = res.remote_stats  # the restarted remote's (the killed one wrote nothing)
+    assert rem["counters"]["commands"] > 100  # the robot resumed following
+    step_limit_m = 0.25 * (1.0 / rem["controller_hz"])  # max_speed_m_s · control period
+    assert rem["max_command_step_m"] <= step_limit_m * 1.001, rem["max_command_step_m"]
+    assert len(res.real_xy) > 100  # and drew again
+
+
+def test_half_the_packets_lost_the_run_completes_safely(tmp_path: Path) -> None:
+    """50 % loss in both directions on every link (lossy UDP, retransmitting TCP).
+
+    Measured: at 50 % the zenoh UDP link's handshake through the proxy does not complete
+    within the run, so kinematics fall back to the TCP link, where the emulated loss turns
+    into retransmission delays (probe RTT of seconds) and the snapshot request times out:
+    the operator never loads its twin, so nothing is drawn. What must hold regardless: the
+    run completes, both daemons shut down cleanly with their stats, the emulator lost or
+    retransmitted about half of the packets, and the remote stayed safe (the watchdog held
+    the robot whenever the operator went silent, no command step above the speed limit).
+    """
+    cond = Condition(side_m=SIDE_M, drawing_speed_m_s=SPEED_M_S, loss_pct=50.0, seed=5)
+    opts = options_for(cond)
+    with LiveSession(opts, tmp_path) as live:
+        assert live.wait_operator() == 0
+        live.stop()
+        res = live.result()
+    assert res.operator_stats["counters"]["published"] > 1000
+    rem = res.remote_stats
+    assert rem["counters"]["operator_samples"] > 100  # some got through
+    step_limit_m = 0.25 * (1.0 / rem["controller_hz"])
+    assert rem["max_command_step_m"] <= step_limit_m * 1.001
+    assert rem["counters"]["watchdog_holds"] >= 1
+    proxy = res.proxy_stats
+    assert proxy is not None
+    sent = hit = 0
+    for f in proxy["forwarders"]:
+        for d in ("a_to_b", "b_to_a"):
+            sent += f[d]["packets"]
+            hit += f[d]["dropped_loss"] + f[d]["retransmitted"]
+    assert sent > 1000 and 0.3 < hit / sent < 1.0, (hit, sent)
