@@ -131,6 +131,12 @@ def register(app: typer.Typer) -> None:
                 "--standin", help="Use the light stand-in remote instead of teleop-remote run."
             ),
         ] = False,
+        sched_fifo_scope: Annotated[
+            str,
+            typer.Option(
+                "--sched-fifo-scope", help="loop or process (with --sched-fifo-priority)."
+            ),
+        ] = "process",
     ) -> None:
         """Operator daemon loop period and in-daemon loop A against a remote process."""
         started = time.time()
@@ -138,6 +144,7 @@ def register(app: typer.Typer) -> None:
         extra: tuple[str, ...] = ()
         if sched_fifo_priority is not None:
             extra = ("--sched-fifo-priority", str(sched_fifo_priority))
+            extra += ("--sched-fifo-scope", sched_fifo_scope)
         load_before = os.getloadavg()[0]
         metrics, _stats = measure(dur, operator_args=extra, standin=standin)
         result = make_result(
@@ -148,6 +155,7 @@ def register(app: typer.Typer) -> None:
                 "remote": "standin" if standin else "teleop-remote",
                 "suite_variant": "operator-only",
                 "sched_fifo_priority": sched_fifo_priority,
+                "sched_fifo_scope": sched_fifo_scope if sched_fifo_priority else None,
                 "load_average_1min_before": load_before,
             },
             metrics=metrics,

@@ -170,6 +170,14 @@ def run(
             "CAP_SYS_NICE, else a warning).",
         ),
     ] = None,
+    sched_fifo_scope: Annotated[
+        str | None,
+        typer.Option(
+            "--sched-fifo-scope",
+            help="With --sched-fifo-priority: loop (the 1 kHz thread) or process (every "
+            "thread, zenoh's too, so no GIL holder is preempted by other load).",
+        ),
+    ] = None,
     cpu_affinity: Annotated[
         str | None,
         typer.Option(
@@ -195,6 +203,7 @@ def run(
         ("viz.rrd_path", None if viz_rrd is None else str(viz_rrd)),
         ("viz.web_port", viz_web_port),
         ("realtime.sched_fifo_priority", sched_fifo_priority),
+        ("realtime.sched_fifo_scope", sched_fifo_scope),
         (
             "realtime.cpu_affinity",
             None if cpu_affinity is None else _cpu_list(cpu_affinity),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 
@@ -66,6 +67,12 @@ class RealtimeConfig(Frozen):
     )
     sched_fifo_priority: int | None = Field(
         default=None, ge=1, le=99, description="SCHED_FIFO priority of the 1 kHz thread"
+    )
+    sched_fifo_scope: Literal["loop", "process"] = Field(
+        default="process",
+        description="SCHED_FIFO for every thread of the process existing at loop start "
+        "(zenoh's too: a GIL holder is then never preempted by other load), or for the 1 kHz "
+        "thread only (measured: GIL priority inversion, stalls up to 118 ms under load)",
     )
 
 

@@ -8,7 +8,11 @@ collection again) and the generation-0 threshold is raised, so no multi-millisec
 collection lands in the 1 kHz loop; ``sys.setswitchinterval`` is lowered so a thread that
 holds the GIL gives it up quickly when the loop wakes. Opt-in for deployments: the loop thread
 pinned to CPUs (``cpu_affinity``) and/or in SCHED_FIFO (``sched_fifo_priority``; needs
-CAP_SYS_NICE — without it a warning is logged and the loop runs normally). The interpreter
+CAP_SYS_NICE — without it a warning is logged and the loop runs normally). SCHED_FIFO goes to
+every thread of the process by default (``sched_fifo_scope = "process"``): with only the loop
+thread real-time, a zenoh thread holding the GIL is preempted by ordinary load and the loop
+waits for it (measured on the shared 2 cores under load: period max 118 ms with "loop" vs
+2.8 ms with "process"). The interpreter
 settings are restored when ``run`` returns.
 """
 
@@ -71,8 +75,19 @@ def loop_thread_setup(rt: RealtimeConfig) -> None:
             log.warning("realtime.cpu_affinity = %s refused: %s", list(rt.cpu_affinity), err)
     if rt.sched_fifo_priority is not None:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt.sched_fifo_priority))
-            log.info("1 kHz thread in SCHED_FIFO, priority %d", rt.sched_fifo_priority)
+            param = os.sched_param(rt.sched_fifo_priority)
+            os.sched_setscheduler(0, os.SCHED_FIFO, param)
+            others = 0
+            if rt.sched_fifo_scope == "process":
+                for tid in os.listdir("/proc/self/task"):
+                    with contextlib.suppress(ProcessLookupError):
+                        os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+                        others += 1
+            log.info(
+                "1 kHz thread in SCHED_FIFO, priority %d%s",
+                rt.sched_fifo_priority,
+                f" (and {others - 1} other threads)" if others else "",
+            )
         except (OSError, AttributeError) as err:
             log.warning(
                 "realtime.sched_fifo_priority = %d refused: %s", rt.sched_fifo_priority, err

@@ -36,6 +36,7 @@ OPTIONS = (
     "--viz-rrd",
     "--viz-web-port",
     "--sched-fifo-priority",
+    "--sched-fifo-scope",
     "--cpu-affinity",
 )
 

@@ -121,3 +121,30 @@ def test_daemon_against_a_standin_remote_writes_stats_and_a_recording(tmp_path) 
         remote.wait(timeout=10)
         if remote.stdout is not None:
             remote.stdout.close()
+
+
+@pytest.mark.integration
+def test_sched_fifo_process_scope_reaches_every_thread_or_warns() -> None:
+    """In a child process (never the test runner): every existing thread becomes SCHED_FIFO,
+    or the refusal is a logged warning, never an exception."""
+    import subprocess
+
+    code = (
+        "import logging, os, threading\n"
+        "logging.basicConfig(level=logging.INFO)\n"
+        "ev = threading.Event()\n"
+        "t = threading.Thread(target=ev.wait); t.start()\n"
+        "from operator_daemon.config import RealtimeConfig\n"
+        "from operator_daemon.daemon import loop_thread_setup\n"
+        "loop_thread_setup(RealtimeConfig(sched_fifo_priority=1, sched_fifo_scope='process'))\n"
+        "pols = {os.sched_getscheduler(int(x)) for x in os.listdir('/proc/self/task')}\n"
+        "print('POLICIES', sorted(pols)); ev.set(); t.join()\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True
+    )
+    if "refused" in out.stderr:
+        assert "POLICIES" in out.stdout
+    else:
+        assert f"POLICIES [{os.SCHED_FIFO}]" in out.stdout, out.stdout + out.stderr
+        assert "other threads" in out.stderr
