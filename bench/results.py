@@ -42,7 +42,9 @@ def machine() -> dict[str, Any]:
     }
 
 
-def percentiles(values: Iterable[float], qs: Sequence[float] = (50, 95, 99, 99.9)) -> dict[str, float]:
+def percentiles(
+    values: Iterable[float], qs: Sequence[float] = (50, 95, 99, 99.9)
+) -> dict[str, float]:
     """``{"p50": …, "p95": …}`` of ``values`` (NaN when empty)."""
     arr = np.asarray(list(values), dtype=float)
     out: dict[str, float] = {}
