@@ -16,8 +16,13 @@ from shared.cli import (
     ListenOpt,
     ModeOpt,
     SessionOpt,
+    VizAddressOpt,
+    VizOpt,
+    VizRrdOpt,
+    VizWebPortOpt,
     ZenohConfigOpt,
     cli_errors,
+    viz_overrides,
     zenoh_overrides,
 )
 from shared.config import load
@@ -142,26 +147,10 @@ def run(
             help="Environment-induced force near twin obstacles (default on).",
         ),
     ] = None,
-    viz: Annotated[
-        str | None,
-        typer.Option(
-            "--viz",
-            help="Rerun view: none, spawn (local viewer), connect (--viz-address), serve "
-            "(web viewer on --viz-web-port) or save (--viz-rrd).",
-        ),
-    ] = None,
-    viz_address: Annotated[
-        str | None,
-        typer.Option(
-            "--viz-address", help="Viewer URL for --viz connect, e.g. rerun+http://host:9876/proxy."
-        ),
-    ] = None,
-    viz_rrd: Annotated[
-        Path | None, typer.Option("--viz-rrd", help="Recording file for --viz save.")
-    ] = None,
-    viz_web_port: Annotated[
-        int | None, typer.Option("--viz-web-port", help="Web viewer port for --viz serve.")
-    ] = None,
+    viz: VizOpt = None,
+    viz_address: VizAddressOpt = None,
+    viz_rrd: VizRrdOpt = None,
+    viz_web_port: VizWebPortOpt = None,
     sched_fifo_priority: Annotated[
         int | None,
         typer.Option(
@@ -187,6 +176,7 @@ def run(
 ) -> None:
     """Run the operator daemon (a 1 kHz loop) until SIGINT/SIGTERM or --duration-s."""
     overrides: dict[str, Any] = zenoh_overrides(mode, connect, listen, zenoh_config, session)
+    overrides.update(viz_overrides(viz, viz_address, viz_rrd, viz_web_port))
     for key, value in (
         ("duration_s", duration_s),
         ("device.kind", device),
@@ -198,10 +188,6 @@ def run(
         ("modes.mode", mode_control),
         ("modes.lock", axis_lock),
         ("env_force.enabled", env_force),
-        ("viz.mode", viz),
-        ("viz.address", viz_address),
-        ("viz.rrd_path", None if viz_rrd is None else str(viz_rrd)),
-        ("viz.web_port", viz_web_port),
         ("realtime.sched_fifo_priority", sched_fifo_priority),
         ("realtime.sched_fifo_scope", sched_fifo_scope),
         (

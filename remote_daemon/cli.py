@@ -18,8 +18,13 @@ from shared.cli import (
     ListenOpt,
     ModeOpt,
     SessionOpt,
+    VizAddressOpt,
+    VizOpt,
+    VizRrdOpt,
+    VizWebPortOpt,
     ZenohConfigOpt,
     cli_errors,
+    viz_overrides,
     zenoh_overrides,
 )
 from shared.config import load
@@ -80,29 +85,14 @@ def run(
     no_monitor: Annotated[
         bool, typer.Option("--no-monitor", help="Switch the state monitor off.")
     ] = False,
-    viz: Annotated[
-        str | None,
-        typer.Option(
-            "--viz",
-            help="Rerun view: none, spawn (local viewer), connect (--viz-address), serve "
-            "(web viewer on --viz-web-port) or save (--viz-rrd).",
-        ),
-    ] = None,
-    viz_address: Annotated[
-        str | None,
-        typer.Option(
-            "--viz-address", help="Viewer URL for --viz connect, e.g. rerun+http://host:9876/proxy."
-        ),
-    ] = None,
-    viz_rrd: Annotated[
-        Path | None, typer.Option("--viz-rrd", help="Recording file for --viz save.")
-    ] = None,
-    viz_web_port: Annotated[
-        int | None, typer.Option("--viz-web-port", help="Web viewer port for --viz serve.")
-    ] = None,
+    viz: VizOpt = None,
+    viz_address: VizAddressOpt = None,
+    viz_rrd: VizRrdOpt = None,
+    viz_web_port: VizWebPortOpt = None,
 ) -> None:
     """Run the remote daemon (a 1 kHz loop) until SIGINT/SIGTERM or --duration-s."""
     overrides: dict[str, Any] = zenoh_overrides(mode, connect, listen, zenoh_config, session)
+    overrides.update(viz_overrides(viz, viz_address, viz_rrd, viz_web_port))
     for key, value in (
         ("duration_s", duration_s),
         ("scene_file", None if scene is None else str(scene)),
@@ -112,10 +102,6 @@ def run(
         ("monitor.enabled", False if no_monitor else None),
         ("observer.measurement_delay_ms", measurement_delay_ms),
         ("robot.controller_hz", controller_hz),
-        ("viz.mode", viz),
-        ("viz.address", viz_address),
-        ("viz.rrd_path", None if viz_rrd is None else str(viz_rrd)),
-        ("viz.web_port", viz_web_port),
     ):
         if value is not None:
             overrides[key] = value

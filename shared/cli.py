@@ -70,6 +70,40 @@ SessionOpt = Annotated[
     typer.Option("--session", help="Session name: every key lives under teleop/<session>/."),
 ]
 
+# the Rerun view, the same on both daemons
+VizOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--viz",
+        help="Rerun view: none, spawn (local viewer), connect (--viz-address), serve "
+        "(web viewer on --viz-web-port) or save (--viz-rrd).",
+    ),
+]
+VizAddressOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--viz-address", help="Viewer URL for --viz connect, e.g. rerun+http://host:9876/proxy."
+    ),
+]
+VizRrdOpt = Annotated[Path | None, typer.Option("--viz-rrd", help="Recording file for --viz save.")]
+VizWebPortOpt = Annotated[
+    int | None, typer.Option("--viz-web-port", help="Web viewer port for --viz serve.")
+]
+
+
+def viz_overrides(
+    viz: str | None, address: str | None, rrd: Path | None, web_port: int | None
+) -> dict[str, object]:
+    """Dotted config overrides of the --viz options that were given."""
+    rrd_path = None if rrd is None else str(rrd)
+    given = {
+        "viz.mode": viz,
+        "viz.address": address,
+        "viz.rrd_path": rrd_path,
+        "viz.web_port": web_port,
+    }
+    return {k: v for k, v in given.items() if v is not None}
+
 
 def zenoh_overrides(
     mode: str | None = None,

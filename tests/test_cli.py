@@ -105,3 +105,16 @@ def test_run_cli_passes_value_and_maps_errors(capsys: pytest.CaptureFixture[str]
     assert exc.value.code == 1
     assert capsys.readouterr().err.strip() == "TransportError: port in use"
     assert error_line(ConfigError("x = 1: bad")) == "ConfigError: x = 1: bad"
+
+
+def test_viz_overrides_only_carry_given_options() -> None:
+    from pathlib import Path
+
+    from shared.cli import viz_overrides
+
+    assert viz_overrides(None, None, None, None) == {}
+    assert viz_overrides("save", None, Path("a.rrd"), 9091) == {
+        "viz.mode": "save",
+        "viz.rrd_path": "a.rrd",
+        "viz.web_port": 9091,
+    }
