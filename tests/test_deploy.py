@@ -125,3 +125,23 @@ def test_entrypoint_without_profile_only_runs_the_command(tmp_path: Path) -> Non
         ["sh", str(wrapper), "echo", "started"], env=env, capture_output=True, text=True
     )
     assert done.returncode == 0 and done.stdout == "started\n", done
+
+
+def test_every_compose_command_parses_with_the_real_cli() -> None:
+    # click parses every argument before it acts on --help, so an unknown option or a
+    # missing value fails here as it would in the container
+    from typer.main import get_command
+
+    from netem.cli import app as netem_app
+    from operator_daemon.cli import app as operator_app
+    from remote_daemon.cli import app as remote_app
+
+    apps = {"teleop-remote": remote_app, "teleop-operator": operator_app, "teleop-netem": netem_app}
+    for name, service in _compose()["services"].items():
+        command = [_default(str(part)) for part in service["command"]]
+        if command[0] not in apps:
+            continue
+        cli = get_command(apps[command[0]])
+        with pytest.raises(SystemExit) as exit_info:
+            cli.main(args=[*command[1:], "--help"], prog_name=command[0], standalone_mode=True)
+        assert exit_info.value.code == 0, f"{name}: {' '.join(command)} does not parse"
