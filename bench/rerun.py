@@ -1,17 +1,17 @@
 """``teleop-bench rerun``: does Rerun logging disturb the 1 kHz loop? (spec 08 "rerun")
 
 One run, alternating segments with logging off and on (so slow drifts of the shared machine hit
-both alike): a :class:`~shared.loop.DeadlineLoop` at 1 kHz runs the real
-:class:`~operator_daemon.core.OperatorCore` on a :class:`~shared.transport.MemoryNetwork` node
-plus the :class:`~shared.viz.VizSink` calls a core makes per tick (two object poses, device
-point, proxy, force arrow, one ink point, six scalars). "Off" is a sink with ``mode = "none"``
+both alike): a :class:`~shared.loop.DeadlineLoop` at 1 kHz steps the real
+:class:`~operator_daemon.core.OperatorCore` and :class:`~remote_daemon.core.RemoteCore`
+(drawing on the moving board) over a :class:`~shared.transport.MemoryNetwork`, each core handing
+its own poses, ink, force arrows and scalars to the :class:`~shared.viz.VizSink` as it does in
+the daemons. "Off" is a sink with ``mode = "none"``
 (the daemons' default); "on" saves to a temporary ``.rrd`` at the default decimation
 (30 Hz poses, 10 Hz scalars). Target: ``period_p99_ms_logging_on`` within 10 % of ``off``.
 """
 
 from __future__ import annotations
 
-import math
 import tempfile
 import time
 from pathlib import Path
@@ -25,45 +25,35 @@ from shared.loop import DeadlineLoop
 from shared.viz import VizConfig, VizSink
 
 
-def _viz_calls(sink: VizSink, now_ns: int) -> None:
-    t = now_ns * 1e-9
-    slide = 0.05 * math.sin(t)
-    pen = (0.04 * math.cos(t), 0.04 * math.sin(t), 0.005)
-    device = (0.35 + pen[0], slide + pen[1], 0.043)
-    sink.object_pose("operator", 1, "table", (0.35, 0.0, -0.02), (0.0, 0.0, 0.0, 1.0), now_ns)
-    sink.object_pose("operator", 2, "whiteboard", (0.35, slide, 0.04), (0.0, 0.0, 0.0, 1.0), now_ns)
-    sink.point("operator/device", device, now_ns)
-    sink.point("operator/proxy", (device[0], device[1], 0.045), now_ns)
-    sink.arrow("operator/force", device, (0.0, 0.0, 0.05), now_ns)
-    sink.ink("operator", pen, now_ns, object_id=2)
-    sink.scalar("operator/rtt_ms", 20.0, now_ns)
-    sink.scalar("operator/oneway_delay_ms", 10.0, now_ns)
-    sink.scalar("operator/clock_offset_ms", 0.1, now_ns)
-    sink.scalar("operator/jitter_depth_ms", 8.0, now_ns)
-    sink.scalar("operator/loop_period_ms", 1.0, now_ns)
-    sink.scalar("operator/twin_error_mm", 0.5, now_ns)
-
-
 def _segment(sink: VizSink, seconds: float) -> np.ndarray:
+    """Both real cores, wired to the sink exactly as the daemons wire theirs, stepped by one
+    1 kHz deadline loop over an in-memory network on the real clock."""
     from operator_daemon.config import OperatorConfig
     from operator_daemon.core import OperatorCore
+    from remote_daemon.config import RemoteConfig
+    from remote_daemon.core import RemoteCore
     from shared.transport import MemoryNetwork
 
-    net = MemoryNetwork()
-    core = OperatorCore(OperatorConfig(session="bench-rerun"), net.node("operator"))
+    net = MemoryNetwork(clock=time.monotonic_ns)
+    viz = sink if sink.enabled else None
+    remote = RemoteCore(RemoteConfig(session="bench-rerun"), net.node("remote"), viz=viz)
+    operator = OperatorCore(OperatorConfig(session="bench-rerun"), net.node("operator"), viz=viz)
 
     def step(now_ns: int) -> None:
-        core.tick(now_ns)
-        _viz_calls(sink, now_ns)
+        net.deliver_due(now_ns)
+        remote.tick(now_ns)
+        operator.tick(now_ns)
 
     loop = DeadlineLoop(1_000_000, step)
     loop.start("bench-rerun")
     time.sleep(seconds)
     loop.stop()
-    core.close()
+    operator.close()
+    remote.close()
     if loop.error is not None:
         raise loop.error
-    return loop.stats.periods_ms()
+    periods = loop.stats.periods_ms()
+    return periods[len(periods) // 5 :]  # leave out the start-up (snapshot, twin build)
 
 
 def measure(segments: int, segment_s: float, rrd_path: Path) -> dict[str, float]:
@@ -102,11 +92,11 @@ def measure(segments: int, segment_s: float, rrd_path: Path) -> dict[str, float]
 def register(app: typer.Typer) -> None:
     @app.command("rerun")
     def rerun_cmd(
-        quick: Annotated[bool, typer.Option(help="4 s instead of 20 s per mode")] = False,
+        quick: Annotated[bool, typer.Option(help="6 s instead of 24 s per mode")] = False,
         json_path: Annotated[Path | None, typer.Option("--json", help="spec-08 JSON file")] = None,
     ) -> None:
         """Loop-period p99 of the operator core at 1 kHz with Rerun logging off and on."""
-        segments, segment_s = (2, 2.0) if quick else (4, 5.0)
+        segments, segment_s = (2, 3.0) if quick else (4, 6.0)
         with tempfile.TemporaryDirectory(prefix="bench-rerun-") as tmp:
             metrics = measure(segments, segment_s, Path(tmp) / "bench.rrd")
         result = make_result(
@@ -118,7 +108,7 @@ def register(app: typer.Typer) -> None:
                 "segment_s": segment_s,
                 "pose_rate_hz": VizConfig().pose_rate_hz,
                 "scalar_rate_hz": VizConfig().scalar_rate_hz,
-                "step": "OperatorCore.tick on MemoryNetwork + 12 VizSink calls",
+                "step": "OperatorCore.tick + RemoteCore.tick over MemoryNetwork, their own VizSink hand-off",
             },
             metrics=metrics,
         )
