@@ -1,9 +1,19 @@
 """Jitter buffer for fixed-rate streams (spec 06). Pure: arrival and playout times are arguments.
 
 The sender stamps every sample with a u32 sequence number and its own monotonic send time.
-The buffer plays samples out on a grid of slots exactly one period apart::
+The buffer plays samples out on a grid of slots exactly one period apart (the receiver's
+ticks); each sample goes to the first slot at or after its *grid time* plus the delay::
 
-    playout(seq) = send(seq) + base_offset + target_delay
+    grid(seq)    = seq × period + phase                        (phase ≈ send(seq) − seq × period)
+    playout(seq) = grid(seq) + base_offset + target_delay      (rounded up to a slot: < +period)
+
+``phase`` tracks the sender's own schedule with hysteresis: it is re-anchored to
+``send − seq × period`` of a sample whenever that differs from it by more than half a period,
+so ``|grid − send| <= period/2`` always. A nominal-rate sender with send-time jitter below half
+a period never moves it (its samples land one per slot, however jittery); a slower sender, one
+that misses deadlines and re-anchors its schedule, or one that stalls moves it forward and
+its samples are still played at their send times. Delays (base offset, histogram) are
+measured against the grid time, so the target also covers the sender's send-time jitter.
 
 where ``base_offset`` is the minimum of ``arrival − send`` over a recent window (it absorbs the
 unknown clock offset between the two machines, so no clock sync is needed) and
@@ -15,12 +25,26 @@ unknown clock offset between the two machines, so no clock sync is needed) and
 - ``fixed``: the target is ``fixed_delay_ms``.
 - ``passthrough``: no added delay; ``pop`` hands out each new in-order sample at once.
 
+So the grid follows the sender's *send times*, not its sequence numbers: a real sender at a
+slightly lower rate than nominal, or one that misses deadlines and re-anchors its schedule
+(``shared.loop.DeadlineLoop`` on a loaded machine) or stalls, sends sequence number n later
+than ``n × period`` — its samples are still played one by one at their send time plus the
+delay, the slots it left empty are concealment slots (``Release.reason == "lost"`` at the
+time: a slot whose sample was not there), and nothing is counted *lost* or *late* for that.
+Sequence numbers only give the order (a sample older than one already played is late) and
+tell real losses: a seq is counted ``lost`` once a newer one has been played without it
+(and uncounted if it still arrives, late). ``idle`` counts concealment slots no missing seq
+accounts for (the sender sent nothing then). If a sender bursts (catches up several
+deadlines at once), samples due in the same slot collapse to the newest; the older are
+counted as ``skipped``.
+
 The grid never jumps: when the realised delay must grow, one slot is *repeated* (a concealment
 release with ``reason="stretch"``: hold the last sample); when it must shrink, one sample is
-*skipped*; at most one such step every ``adjust_interval_periods`` slots, and each is reported
+*skipped* (the two samples due in this and the next slot collapse to the newer); at most one such step every ``adjust_interval_periods`` slots, and each is reported
 (``Release.delay_change_ns``). So released slots are always exactly ``period_ns`` apart, and
-consecutive real samples are one period apart whenever nothing is lost or adjusted, whatever
-the reordering.
+for a nominal-rate sender consecutive real samples are one period apart and ``playout − send``
+is constant whenever nothing is lost or adjusted, whatever the reordering; for an off-nominal
+sender ``playout − send`` is within ``[−period/2, 1.5 period)`` of the grid delay.
 
 Public interface::
 
@@ -33,10 +57,11 @@ Public interface::
         .stats() -> JitterStats
         .target_delay_ns / .effective_delay_ns / .base_offset_ns / .depth
 
-A sample whose slot has already been played is *late* and dropped (a newer one exists). A slot
-with no sample is a concealment release: the caller extrapolates from the last velocity while
+A sample whose slot has already been played, or older than one already played, is *late* and
+dropped. A slot with no sample is a concealment release: the caller extrapolates from the last velocity while
 ``Release.extrapolate`` is true (at most ``max_conceal_periods`` slots), then holds the last
-sample. A sequence number more than ``capacity`` away from the playout point is a stray; after
+sample. A sequence number more than ``capacity`` away from the playout point (the last one
+played, plus the slots concealed since) is a stray; after
 ``resync_after_samples`` consecutive strays with consecutive sequence numbers the buffer
 re-anchors on them (the sender restarted) instead of dropping the new stream as too old.
 """
@@ -44,6 +69,7 @@ re-anchors on them (the sender restarted) instead of dropping the new stream as 
 from __future__ import annotations
 
 import enum
+import heapq
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -158,16 +184,17 @@ class JitterStats:
     effective_delay_ns: int  # delay currently realised above the base offset
     base_offset_ns: int
     released: int  # real samples played
-    concealed: int  # concealment slots (lost + stretch)
-    lost: int  # slots played without their sample that never arrived later
+    concealed: int  # concealment slots (no sample due: lost, late, sender idle, stretch)
+    lost: int  # seqs passed over (a newer one played) that never arrived later
     late: int  # samples that arrived after their slot
     duplicate: int
     reordered: int  # accepted samples older than the newest seen
     too_old: int
     too_new: int
-    skipped: int  # samples dropped to shrink the delay
+    skipped: int  # samples dropped: a newer one due in the same slot (delay shrink, burst)
     stretched: int  # slots inserted to grow the delay
     resyncs: int
+    idle: int = 0  # concealment slots no missing seq accounts for (sender sent nothing)
 
 
 @dataclass(slots=True)
@@ -175,6 +202,7 @@ class _Entry(Generic[T]):
     send_ns: int
     arrival_ns: int
     item: T
+    grid_ns: int  # send time snapped to the sender's tracked phase (see ``_grid_of``)
 
 
 class _DelayHistogram:
@@ -263,7 +291,7 @@ class JitterBuffer(Generic[T]):
         # counters (kept across reset)
         self._released = self._concealed = self._lost = self._late = 0
         self._duplicate = self._reordered = self._too_old = self._too_new = 0
-        self._skipped = self._stretched = self._resyncs = 0
+        self._skipped = self._stretched = self._resyncs = self._idle = 0
         self._clear_stream()
 
     # ------------------------------------------------------------------ state
@@ -271,15 +299,17 @@ class JitterBuffer(Generic[T]):
     def _clear_stream(self) -> None:
         self._anchored = False
         self._buffer: dict[int, _Entry[T]] = {}
+        self._heap: list[int] = []  # extended seqs buffered (min-heap; may hold stale ones)
         self._seen: set[int] = set()  # extended seqs received within the window
-        self._missing: set[int] = set()  # played as lost, may still arrive late
+        self._missing: set[int] = set()  # passed over as lost, may still arrive late
         self._highest = 0  # extended seq of the newest sample seen
-        self._next_seq = 0  # extended seq due in the next slot
+        self._floor = 0  # extended seq of the newest sample played (or anchor − 1)
         self._next_slot_ns = 0
+        self._delay_ns = 0  # a sample is due in the first slot >= its grid time + this
+        self._phase_ns = 0  # the sender's schedule: grid(ext) = ext × period + this
         self._base: deque[tuple[int, int]] = deque()  # (arrival_ns, d) increasing d
         self._hist.clear()
         self._target_cache: int | None = None
-        self._implied_ns = 0.0  # EWMA of playout(seq) − send(seq)
         self._slots_since_adjust = 0
         self._missing_run = 0
         self._last: T | None = None
@@ -316,10 +346,11 @@ class JitterBuffer(Generic[T]):
 
     @property
     def effective_delay_ns(self) -> int:
-        """Delay currently realised by the playout grid above the base offset."""
+        """Delay currently realised by the playout grid above the base offset (a sample is
+        played in the first slot at or after its send time + base offset + this)."""
         if not self._anchored or self.config.mode == "passthrough":
             return 0
-        return round(self._implied_ns) - self.base_offset_ns
+        return self._delay_ns - self.base_offset_ns
 
     def next_pop_ns(self) -> int | None:
         """When the next slot is due (the caller's timer); None before the first sample.
@@ -347,6 +378,7 @@ class JitterBuffer(Generic[T]):
             skipped=self._skipped,
             stretched=self._stretched,
             resyncs=self._resyncs,
+            idle=self._idle,
         )
 
     # ------------------------------------------------------------------ push
@@ -369,16 +401,22 @@ class JitterBuffer(Generic[T]):
             self._hist.add(d, base[0][1])
             self._target_cache = None
 
-    def _playout_of(self, ext: int) -> int:
-        return self._next_slot_ns + (ext - self._next_seq) * self._period
+    def _grid_of(self, ext: int, send_ns: int) -> int:
+        """``send_ns`` snapped to the sender's tracked schedule (re-anchored when off by more
+        than half a period)."""
+        base = ext * self._period
+        if abs(send_ns - base - self._phase_ns) > self._period // 2:
+            self._phase_ns = send_ns - base
+        return base + self._phase_ns
 
     def _anchor(self, ext: int, send_ns: int, arrival_ns: int) -> None:
         self._anchored = True
         self._highest = ext
-        self._next_seq = ext
+        self._floor = ext - 1
+        self._phase_ns = send_ns - ext * self._period
         self._observe_delay(send_ns, arrival_ns)
         self._next_slot_ns = arrival_ns + self.target_delay_ns
-        self._implied_ns = float(self._next_slot_ns - send_ns)
+        self._delay_ns = self._next_slot_ns - send_ns
         self._slots_since_adjust = 0
 
     def push(self, seq: int, send_ns: int, arrival_ns: int, item: T) -> PushResult:
@@ -390,34 +428,42 @@ class JitterBuffer(Generic[T]):
             return self._accept(seq, send_ns, arrival_ns, item)
         ext = self._unwrap(seq)
         window = self.config.capacity
-        if ext < self._next_seq - window or ext >= self._next_seq + window:
+        nxt = self._floor + 1  # the slots concealed since then count as played over
+        if ext < nxt - window or ext >= nxt + self._missing_run + window:
             return self._stray(ext, seq, send_ns, arrival_ns, item)
         self._strays.clear()
         if ext in self._seen:
             self._duplicate += 1
             return PushResult.DUPLICATE
         self._seen.add(ext)
-        if self.config.mode != "passthrough":
-            self._implied_ns += (self._playout_of(ext) - send_ns - self._implied_ns) / 16
-        self._observe_delay(send_ns, arrival_ns)
-        if ext < self._next_seq:
+        grid_ns = self._grid_of(ext, send_ns)
+        self._observe_delay(grid_ns, arrival_ns)
+        if ext <= self._floor or (
+            self.config.mode != "passthrough"
+            and grid_ns + self._delay_ns <= self._next_slot_ns - self._period
+        ):
+            # older than a sample already played, or the slot it was due in is gone
             self._late += 1
             if ext in self._missing:
                 self._missing.discard(ext)
                 self._lost -= 1
             return PushResult.LATE
-        return self._accept(ext, send_ns, arrival_ns, item)
+        return self._accept(ext, send_ns, arrival_ns, item, grid_ns)
 
-    def _accept(self, ext: int, send_ns: int, arrival_ns: int, item: T) -> PushResult:
+    def _accept(
+        self, ext: int, send_ns: int, arrival_ns: int, item: T, grid_ns: int | None = None
+    ) -> PushResult:
         self._seen.add(ext)
         if ext < self._highest:
             self._reordered += 1
         self._highest = max(self._highest, ext)
-        self._buffer[ext] = _Entry(send_ns, arrival_ns, item)
+        grid = send_ns if grid_ns is None else grid_ns
+        self._buffer[ext] = _Entry(send_ns, arrival_ns, item, grid)
+        heapq.heappush(self._heap, ext)
         return PushResult.ACCEPTED
 
     def _stray(self, ext: int, seq: int, send_ns: int, arrival_ns: int, item: T) -> PushResult:
-        too_old = ext < self._next_seq
+        too_old = ext <= self._floor
         strays = self._strays
         if strays and ext != strays[-1] + 1:
             strays.clear()
@@ -450,17 +496,18 @@ class JitterBuffer(Generic[T]):
         self._next_slot_ns += self._period
         self._slots_since_adjust += 1
         change = 0
+        shrink = False
         if self._slots_since_adjust >= self.config.adjust_interval_periods:
             error = self.effective_delay_ns - self.target_delay_ns
             if error < 0:
-                # Repeat this slot: everything after plays one period later.
+                # Insert this slot: everything after plays one period later.
                 self._slots_since_adjust = 0
                 self._stretched += 1
                 self._concealed += 1
-                self._implied_ns += self._period
+                self._delay_ns += self._period
                 return Release(
                     playout_ns=slot_ns,
-                    seq=self._next_seq % SEQ_MODULUS,
+                    seq=(self._floor + 1) % SEQ_MODULUS,
                     item=None,
                     concealed=True,
                     periods_missing=self._missing_run + 1,
@@ -470,24 +517,39 @@ class JitterBuffer(Generic[T]):
                     delay_change_ns=self._period,
                 )
             if error >= self._period + self._period // 4:
-                # Skip one sample: everything after plays one period earlier.
-                self._slots_since_adjust = 0
-                self._drop_slot(self._next_seq)
-                self._next_seq += 1
-                self._implied_ns -= self._period
-                change = -self._period
-        ext = self._next_seq
-        self._next_seq += 1
-        entry = self._buffer.pop(ext, None)
-        self._prune(ext)
+                # Shrink: what was due in the next slot is due now (the older one skipped)
+                # — only done when that sample is here (else tried again next slot).
+                shrink = True
+        # the newest buffered sample due in this slot; older ones due too are skipped
+        due_by = slot_ns - self._delay_ns  # grid time limit
+        if shrink:
+            due_by += self._period
+        heap, buffer = self._heap, self._buffer
+        ext = -1
+        entry: _Entry[T] | None = None
+        while heap:
+            top = heap[0]
+            cand = buffer.get(top)
+            if cand is None:  # stale heap entry
+                heapq.heappop(heap)
+                continue
+            if cand.grid_ns > due_by:
+                break
+            heapq.heappop(heap)
+            del buffer[top]
+            if entry is not None:
+                self._skipped += 1
+            ext, entry = top, cand
+        if shrink and entry is not None and entry.grid_ns > due_by - self._period:
+            self._slots_since_adjust = 0
+            self._delay_ns -= self._period
+            change = -self._period
         if entry is None:
-            self._missing.add(ext)
-            self._lost += 1
             self._concealed += 1
             self._missing_run += 1
             return Release(
                 playout_ns=slot_ns,
-                seq=ext % SEQ_MODULUS,
+                seq=(self._floor + self._missing_run) % SEQ_MODULUS,
                 item=None,
                 concealed=True,
                 periods_missing=self._missing_run,
@@ -496,7 +558,22 @@ class JitterBuffer(Generic[T]):
                 reason="lost",
                 delay_change_ns=change,
             )
+        passed = ext - self._floor - 1  # seqs passed over; those never seen are lost
+        self._idle += max(0, self._missing_run - passed)
+        for gone in range(self._floor + 1, ext):
+            if gone not in self._seen:
+                self._missing.add(gone)
+                self._lost += 1
+        self._advance(ext)
         return self._release(slot_ns, ext, entry, 0, change)
+
+    def _advance(self, ext: int) -> None:
+        """``ext`` was played: move the floor and forget what left the window."""
+        cap = self.config.capacity
+        for old in range(max(self._floor + 1, ext - 2 * cap) - cap, ext + 1 - cap):
+            self._seen.discard(old)
+            self._missing.discard(old)
+        self._floor = ext
 
     def _release(
         self, slot_ns: int, ext: int, entry: _Entry[T], gap: int, change: int
@@ -518,30 +595,15 @@ class JitterBuffer(Generic[T]):
             delay_change_ns=change,
         )
 
-    def _drop_slot(self, ext: int) -> None:
-        """Consume ``ext`` without playing it (a skip)."""
-        if self._buffer.pop(ext, None) is not None:
-            self._skipped += 1
-        else:
-            self._missing.add(ext)
-            self._lost += 1
-        self._prune(ext)
-
-    def _prune(self, played: int) -> None:
-        old = played - self.config.capacity
-        self._seen.discard(old)
-        self._missing.discard(old)
-
     def _pop_passthrough(self, now_ns: int) -> Release[T] | None:
         if not self._buffer:
             return None
         ext = min(self._buffer)
         entry = self._buffer.pop(ext)
-        gap = ext - self._next_seq
-        for skipped in range(self._next_seq, ext):
-            self._missing.add(skipped)
-            self._prune(skipped)
-        self._lost += gap
-        self._next_seq = ext + 1
-        self._prune(ext)
+        gap = ext - self._floor - 1
+        for skipped in range(self._floor + 1, ext):
+            if skipped not in self._seen:
+                self._missing.add(skipped)
+                self._lost += 1
+        self._advance(ext)
         return self._release(now_ns, ext, entry, gap, 0)

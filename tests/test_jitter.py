@@ -400,3 +400,114 @@ def test_short_forgetting_renormalises_and_still_tracks_the_jitter() -> None:
     assert_grid_exact(releases)
     assert seen[29] >= 7_000_000
     assert seen[33] <= 1_000_000
+
+
+# ---------------------------------------------------------------- off-nominal senders
+
+
+def deadline_loop_sends(n: int, step_ns: Callable[[int], int], max_catchup: int = 5) -> list[int]:
+    """Send times of a shared.loop.DeadlineLoop-like sender (1 kHz deadlines) whose step i
+    takes ``step_ns(i)``: a late step delays the next send (no seq is skipped), a short
+    backlog is caught up back to back, a long one re-anchors the schedule at now."""
+    out = []
+    now = deadline = T0
+    for i in range(n):
+        now = max(now, deadline)
+        out.append(now)
+        now += step_ns(i)
+        deadline += P
+        behind = now - deadline
+        if behind > max_catchup * P:
+            deadline += behind // P * P
+    return out
+
+
+def sends_arrivals(sends: Sequence[int], delay_ns: Callable[[int], int]) -> list[Arrival]:
+    return sorted((s + OFFSET + delay_ns(i), i, s) for i, s in enumerate(sends))
+
+
+def assert_follows_send_times(releases: Sequence[Release[int]], jb: JitterBuffer[int]) -> None:
+    """Slots one period apart; samples in order, each played within [−P/2, 1.5 P) of its send
+    time plus the grid delay (which changes only by the reported steps)."""
+    slots = [r.playout_ns for r in releases]
+    assert {b - a for a, b in zip(slots, slots[1:], strict=False)} == {P}
+    seqs = [r.seq for r in real(releases)]
+    assert seqs == sorted(set(seqs))
+    first = real(releases)[0]
+    assert first.send_ns is not None
+    delay = first.playout_ns - first.send_ns
+    for r in releases[releases.index(first) + 1 :]:
+        delay += r.delay_change_ns
+        if not r.concealed:
+            assert r.send_ns is not None
+            assert -P // 2 <= r.playout_ns - r.send_ns - delay < P + P // 2
+
+
+def test_850hz_sender_with_missed_and_reanchored_deadlines_is_not_late_or_lost() -> None:
+    """A loaded sender: most steps fit, one in six overruns by 0.4-1.2 ms, one in 50 stalls
+    6-11 ms (beyond the catch-up: re-anchored) — ~850 Hz on average, every seq sent once."""
+    rng = random.Random(850)
+
+    def step(i: int) -> int:
+        if i % 50 == 49:
+            return rng.randrange(6_000_000, 11_000_000)
+        if rng.random() < 1 / 6:
+            return P + rng.randrange(400_000, 1_200_000)
+        return rng.randrange(200_000, 900_000)
+
+    n = 12_000
+    sends = deadline_loop_sends(n, step)
+    rate_hz = (n - 1) / ((sends[-1] - sends[0]) / 1e9)
+    assert 800 <= rate_hz <= 900, rate_hz
+    rng_net = random.Random(1)
+    items = sends_arrivals(sends, lambda i: 2_000_000 + rng_net.randrange(0, 300_000))
+    for mode in ("adaptive", "fixed"):
+        jb: JitterBuffer[int] = JitterBuffer(JitterConfig(mode=mode, fixed_delay_ms=2.0))
+        releases, _ = run(jb, items)
+        assert_follows_send_times(releases, jb)
+        s = jb.stats()
+        assert s.lost == 0 and s.late <= 5, s
+        assert s.released + s.skipped + s.late + s.depth == n
+        # back-to-back catch-up sends landing in one slot collapse to the newest (skipped)
+        assert s.released >= 0.85 * n, s
+        # the empty slots are the sender's: no missing seq accounts for them
+        assert s.idle >= 0.9 * (s.concealed - s.stretched), s
+
+
+def test_sender_send_time_jitter_of_0_3ms() -> None:
+    rng = random.Random(3)
+    n = 5000
+    sends = [T0 + i * P + rng.randrange(-300_000, 300_001) for i in range(n)]
+    rng_net = random.Random(4)
+    items = sends_arrivals(sends, lambda i: 1_000_000 + rng_net.randrange(0, 2_000_000))
+    jb: JitterBuffer[int] = JitterBuffer(JitterConfig())
+    releases, results = run(jb, items)
+    assert_follows_send_times(releases, jb)
+    s = jb.stats()
+    assert s.lost == 0 and s.late <= 0.01 * n and s.skipped <= 5, s
+    assert s.released + s.skipped + s.late + s.depth == n
+    tail = [r for r in releases[-1000:]]
+    assert sum(r.concealed for r in tail) <= 20  # steady state: a sample in nearly every slot
+    assert all(results[i] is PushResult.ACCEPTED for i in range(n - 500, n))
+
+
+def test_sender_stall_of_50ms_then_resume() -> None:
+    """The sender stops for 50 ms (no seq is skipped: seq 1000 is just sent 50 ms late): the
+    buffer conceals those slots, then plays 1000.. at their own send times — nothing is lost
+    or late; a real loss afterwards is still counted exactly."""
+    n = 3000
+    sends = [T0 + i * P + (50_000_000 if i >= 1000 else 0) for i in range(n)]
+    items = [a for a in sends_arrivals(sends, lambda i: 2_000_000) if a[1] != 2000]
+    jb: JitterBuffer[int] = JitterBuffer(JitterConfig(mode="fixed", fixed_delay_ms=3.0))
+    releases, results = run(jb, items)
+    assert_grid_exact(releases)
+    s = jb.stats()
+    assert (s.lost, s.late, s.skipped) == (1, 0, 0), s
+    assert s.idle == 50 and s.concealed == 51
+    assert all(results[i] is PushResult.ACCEPTED for i in results)
+    gap = [r for r in releases if r.concealed]
+    assert [r.periods_missing for r in gap[:4]] == [1, 2, 3, 4]
+    assert [r.extrapolate for r in gap[:5]] == [True, True, True, False, False]
+    after = real(releases)[999:1001]
+    assert [r.seq for r in after] == [999, 1000]
+    assert after[1].playout_ns - after[0].playout_ns == 51 * P
