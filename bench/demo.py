@@ -141,7 +141,8 @@ def summary_lines(res: Any, score: dict[str, float], loops: dict[str, float]) ->
         c = st.get("counters", {})
         lines.append(
             f"jitter buffer ({who}): released {js.get('released')}, lost {js.get('lost')}, "
-            f"late {js.get('late')}, concealed {js.get('concealed')}, target delay "
+            f"late {js.get('late')}, concealed {js.get('concealed')} (of which sender idle "
+            f"{js.get('idle')}), skipped {js.get('skipped')}, target delay "
             f"{_fmt(js.get('target_delay_ms', (js.get('target_delay_ns') or math.nan) / 1e6), ' ms')}"
             f"; malformed {c.get('malformed_dropped')}, foreign {c.get('foreign_dropped')}"
         )

@@ -643,8 +643,8 @@ class OperatorCore:
             viz.scalar("operator/clock_offset_ms", clock.offset_ns / 1e6, now_ns)
         viz.scalar("operator/jitter_depth_ms", js.effective_delay_ns / 1e6, now_ns)
         viz.scalar("operator/jitter_target_ms", js.target_delay_ns / 1e6, now_ns)
-        total = c["remote_samples"] + c["lost"]
-        viz.scalar("operator/loss_pct", 100.0 * c["lost"] / total if total else 0.0, now_ns)
+        total = c["remote_samples"] + js.lost  # lost: seqs that never arrived
+        viz.scalar("operator/loss_pct", 100.0 * js.lost / total if total else 0.0, now_ns)
         viz.scalar("operator/loop_period_ms", self._period_max_ns / 1e6, now_ns)
         self._period_max_ns = 0
         errs = self.updater.errors()
@@ -776,10 +776,8 @@ class OperatorCore:
             rel = self.jitter.pop(now_ns)
             if rel is None:
                 break
-            if rel.reason == "lost":
-                c["lost"] += 1
             item = rel.item
-            if item is None:
+            if item is None:  # no sample in this slot (lost, late, or none sent): hold
                 continue
             if (
                 item.monitor_intervening is not self.monitor_intervening
@@ -927,9 +925,11 @@ class OperatorCore:
 
     def stats(self) -> dict[str, Any]:
         js = self.jitter.stats()
+        counters = dict(self.counters)
+        counters["lost"] = js.lost  # seqs that never arrived (the buffer knows, not a slot)
         out: dict[str, Any] = {
             "state": self.state.value,
-            "counters": dict(self.counters),
+            "counters": counters,
             "loop_a": self.loop_a_ms(),
             "loop_a_sample_ms": self.loop_a_sample_ms(),
             "twin_in_rows": self.twin_in_rows(),

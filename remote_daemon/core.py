@@ -384,11 +384,12 @@ class RemoteCore:
             rel = self.jitter.pop(now_ns)
             if rel is None:
                 break
-            if rel.reason == "lost":
-                c["lost"] += 1
             if rel.item is None:
+                # a slot with no sample (lost, late, or the operator sent none then: its rate
+                # is not exactly nominal) or a stretch: hold the last sample (the controller
+                # low-passes anyway). Confirmed losses are counted by the buffer (stats()).
                 c["concealed"] += 1
-                continue  # hold the last sample (the controller low-passes anyway)
+                continue
             self._op = rel.item
             self._op_arrival_ns = rel.arrival_ns if rel.arrival_ns is not None else now_ns
             self._op_release_ns = now_ns
@@ -634,8 +635,10 @@ class RemoteCore:
         js = self.jitter.stats()
         lc = self.loop_c_ns()
         lat_ms = (lc[:, 1] - lc[:, 0]) / 1e6 if len(lc) else np.zeros(0)
+        counters = dict(self.counters)
+        counters["lost"] = js.lost  # seqs that never arrived (the buffer knows, not a slot)
         out: dict[str, Any] = {
-            "counters": dict(self.counters),
+            "counters": counters,
             "epoch": self.epoch,
             "jitter": {
                 "depth": js.depth,
@@ -647,6 +650,9 @@ class RemoteCore:
                 "late": js.late,
                 "duplicate": js.duplicate,
                 "resyncs": js.resyncs,
+                "skipped": js.skipped,
+                "stretched": js.stretched,
+                "idle": js.idle,
             },
             "watchdog": {
                 "holding": self.holding,
