@@ -158,6 +158,7 @@ class LiveOptions:
     session: str = "live"
     viz_rrd: bool = False  # both daemons --viz save into the output directory
     direct: bool = False  # no proxy: the operator connects to the remote (loops baseline)
+    jitter_mode: str | None = None  # both daemons' jitter.mode ("passthrough": no buffer)
     operator_args: tuple[str, ...] = ()
     remote_args: tuple[str, ...] = ()
 
@@ -283,7 +284,10 @@ class LiveSession:
 
     def remote_argv(self) -> list[str]:
         o, f = self.opts, self.files
-        f["remote_config"].write_text(to_toml({"observer": {"seed": o.seed}}))
+        rcfg: dict[str, Any] = {"observer": {"seed": o.seed}}
+        if o.jitter_mode is not None:
+            rcfg["jitter"] = {"mode": o.jitter_mode}
+        f["remote_config"].write_text(to_toml(rcfg))
         argv = [
             *_cli("remote_daemon.cli"),
             "run",
@@ -332,15 +336,12 @@ class LiveSession:
 
     def operator_argv(self) -> list[str]:
         o, f = self.opts, self.files
-        f["operator_config"].write_text(
-            to_toml(
-                {
-                    "device": {
-                        "pattern": {"side_m": o.side_m, "drawing_speed_m_s": o.drawing_speed_m_s}
-                    }
-                }
-            )
-        )
+        ocfg: dict[str, Any] = {
+            "device": {"pattern": {"side_m": o.side_m, "drawing_speed_m_s": o.drawing_speed_m_s}}
+        }
+        if o.jitter_mode is not None:
+            ocfg["jitter"] = {"mode": o.jitter_mode}
+        f["operator_config"].write_text(to_toml(ocfg))
         tcp, udp = (
             (self.remote_tcp, self.remote_udp) if o.direct else (self.proxy_tcp, self.proxy_udp)
         )

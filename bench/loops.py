@@ -23,7 +23,11 @@ daemon it happens in (exported in their ``--stats-json``):
 
 Rows: one per loop ``{"loop": "A"|"B"|"C", "latencies_ms": [...], "p50_ms", "p95_ms",
 "p99_ms", "count"}`` (at most 2000 values each, spread evenly over the run, for CDFs) and one
-per loop-B hop. ``--operator-only`` runs the older operator-loop measurement
+per loop-B hop. ``--jitter both`` (the default) also runs a second session with both jitter
+buffers in passthrough mode (the spec's "configurable down to zero") and reports its loop B
+as ``loop_b_passthrough_p50_ms`` / ``_p95_ms`` / ``_p99_ms`` and its hops as
+``loop_b_passthrough_<hop>_p50_ms`` (rows labelled ``"jitter": "passthrough"``); ``--jitter
+adaptive`` or ``--jitter passthrough`` runs only that one. ``--operator-only`` runs the older operator-loop measurement
 (:func:`bench.operator.measure`: the operator against the remote, no drawing).
 """
 
@@ -148,9 +152,14 @@ def analyse(
 
 
 def measure_live(
-    duration_s: float, *, direct: bool = False, profile: str = "ideal"
+    duration_s: float,
+    *,
+    direct: bool = False,
+    profile: str = "ideal",
+    jitter_mode: str | None = None,
 ) -> tuple[dict[str, float], list[dict[str, Any]], dict[str, Any]]:
-    """Run both daemons live for ``duration_s`` (the drawing task) and analyse them."""
+    """Run both daemons live for ``duration_s`` (the drawing task) and analyse them;
+    ``jitter_mode`` overrides both daemons' jitter-buffer mode (None: their configs)."""
     from bench.drawing import BoardMotion
     from bench.live import LiveOptions, LiveSession
 
@@ -160,6 +169,7 @@ def measure_live(
         board=BoardMotion(),
         session="bench-loops",
         direct=direct,
+        jitter_mode=jitter_mode,
     )
     with LiveSession(opts) as live:
         live.wait_operator()
@@ -190,6 +200,14 @@ def register(app: typer.Typer) -> None:
         json_path: Annotated[
             Path | None, typer.Option("--json", help="Write spec-08 JSON here.")
         ] = None,
+        jitter: Annotated[
+            str,
+            typer.Option(
+                "--jitter",
+                help="both: the configured (adaptive) buffers, then a second run with both "
+                "in passthrough; adaptive / passthrough: only that run.",
+            ),
+        ] = "both",
     ) -> None:
         """E1: loops A, B, C with both daemons live, no added delay (p50/p95/p99 and CDF rows)."""
         started = _dt.datetime.now(_dt.UTC)
@@ -202,8 +220,21 @@ def register(app: typer.Typer) -> None:
             metrics, _ = measure(dur)
             path = "operator-only (teleop-remote, direct)"
         else:
-            metrics, rows, _proxy = measure_live(dur, direct=direct)
+            if jitter not in ("both", "adaptive", "passthrough"):
+                raise typer.BadParameter(
+                    f"--jitter must be both, adaptive or passthrough: {jitter}"
+                )
+            metrics, rows = {}, []
+            if jitter in ("both", "adaptive"):
+                metrics, rows, _proxy = measure_live(dur, direct=direct)
+            if jitter in ("both", "passthrough"):
+                pm, prow, _proxy = measure_live(dur, direct=direct, jitter_mode="passthrough")
+                metrics.update(passthrough_metrics(pm))
+                rows += [{**r, "jitter": "passthrough"} for r in prow if r.get("loop") == "B"]
+                if jitter == "passthrough":
+                    metrics.update(pm)
             path = "direct" if direct else "through teleop-netem proxy, profile ideal"
+            path += f"; jitter buffers: {jitter}"
         result = make_result(
             "loops",
             quick=quick,
@@ -219,10 +250,29 @@ def register(app: typer.Typer) -> None:
         write_json(result, json_path)
 
 
+def passthrough_metrics(metrics: dict[str, float]) -> dict[str, float]:
+    """Loop B (total and hops) of a passthrough run, renamed ``loop_b_passthrough_*``, and
+    that run's loop rates."""
+    out = {
+        "loop_b_passthrough" + k[len("loop_b") :]: v
+        for k, v in metrics.items()
+        if k.startswith("loop_b_")
+    }
+    for k in ("remote_rate_hz", "remote_period_p99_ms", "operator_period_p99_ms"):
+        out[f"passthrough_{k}"] = metrics.get(k, math.nan)
+    return out
+
+
 def targets(metrics: dict[str, float]) -> list[str]:
     out = []
-    for key, bound in (("loop_b_p50_ms", 7.36), ("loop_c_p50_ms", 5.12)):
-        v = metrics.get(key, math.nan)
+    for key, bound in (
+        ("loop_b_p50_ms", 7.36),
+        ("loop_b_passthrough_p50_ms", 7.36),
+        ("loop_c_p50_ms", 5.12),
+    ):
+        if key not in metrics:
+            continue
+        v = metrics[key]
         ok = v <= bound
         out.append(f"{key} = {v:.3f} ms (published mean {bound} ms) → {'met' if ok else 'MISSED'}")
     return out
