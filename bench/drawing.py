@@ -24,7 +24,7 @@ import datetime as _dt
 import itertools
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -258,7 +258,7 @@ def plot_drawings(
     return made
 
 
-def _check_targets(rows: Sequence[dict[str, Any]]) -> list[str]:
+def check_targets(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     """The issue's must-show targets, printed as met / MISSED."""
     lines = []
     sim = [
@@ -397,7 +397,7 @@ def register(app: typer.Typer) -> None:
                 f"{r['mean_error_mm']} mm max {r['max_error_mm']} mm cover {r['coverage_2mm_pct']} % "
                 f"force {r['force_mean_n']}/{r['force_peak_n']} N ({r.get('wall_s')} s)"
             )
-        for line in _check_targets(rows):
+        for line in check_targets(rows):
             typer.echo(line)
         if figures is not None:
             pts = pattern_polyline(base)

@@ -65,7 +65,37 @@ def _run_suite(suite: str, out_dir: Path, quick: bool, log: Path) -> tuple[bool,
         fh.write(f"$ {shlex.join(cmd)}\n")
         fh.flush()
         proc = subprocess.run(cmd, stdout=fh, stderr=subprocess.STDOUT, check=False)
-    return proc.returncode == 0, time.monotonic() - started, shlex.join(cmd[2:])
+    return proc.returncode == 0, time.monotonic() - started, shlex.join(cmd[3:])
+
+
+# the columns shown per suite (the JSON keeps every field)
+COLUMNS: dict[str, list[str]] = {
+    "drawing": [
+        "mode",
+        "network_delay_ms",
+        "measurement_delay_ms",
+        "algorithm",
+        "loss_pct",
+        "loss_model",
+        "mean_error_mm",
+        "max_error_mm",
+        "coverage_2mm_pct",
+        "false_contact_mm",
+        "lost_contact_mm",
+        "pattern_error_mm",
+        "force_mean_n",
+        "force_peak_n",
+    ],
+}
+
+
+def _row_checks(suite: str, rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Targets that are judged on rows rather than on one metric."""
+    if suite == "drawing":
+        from bench.drawing import check_targets
+
+        return [f"- {line}" for line in check_targets(rows)]
+    return []
 
 
 def _fmt(value: Any) -> str:
@@ -224,7 +254,9 @@ def render(docs: Path, runs: Mapping[str, tuple[bool, float, str]] | None = None
             f"params: `{json.dumps(result.get('params', {}))}`"
         )
         lines.append("")
-        checks = _check(result.get("metrics", {}), suite)
+        checks = _check(result.get("metrics", {}), suite) + _row_checks(
+            suite, result.get("rows", [])
+        )
         if checks:
             lines += ["Targets:", "", *checks, ""]
         metrics = result.get("metrics", {})
@@ -232,8 +264,13 @@ def render(docs: Path, runs: Mapping[str, tuple[bool, float, str]] | None = None
             lines += ["| metric | value |", "|---|---|"]
             lines += [f"| `{k}` | {_fmt(v)} |" for k, v in metrics.items()]
             lines.append("")
+        cols = COLUMNS.get(suite)
         rows = [
-            {k: v for k, v in r.items() if not isinstance(v, list | dict)}
+            {
+                k: v
+                for k, v in r.items()
+                if not isinstance(v, list | dict) and (cols is None or k in cols)
+            }
             for r in result.get("rows", [])
         ]
         if rows:
