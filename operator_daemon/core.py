@@ -927,6 +927,8 @@ class OperatorCore:
         js = self.jitter.stats()
         counters = dict(self.counters)
         counters["lost"] = js.lost  # seqs that never arrived (the buffer knows, not a slot)
+        counters["kin_received"] = self._kin.received  # handed off by the transport
+        counters["kin_overwritten"] = self._kin.overwritten  # the tick fell behind the ring
         out: dict[str, Any] = {
             "state": self.state.value,
             "counters": counters,

@@ -637,6 +637,8 @@ class RemoteCore:
         lat_ms = (lc[:, 1] - lc[:, 0]) / 1e6 if len(lc) else np.zeros(0)
         counters = dict(self.counters)
         counters["lost"] = js.lost  # seqs that never arrived (the buffer knows, not a slot)
+        counters["kin_received"] = self._kin.received  # handed off by the transport
+        counters["kin_overwritten"] = self._kin.overwritten  # the tick fell behind the ring
         out: dict[str, Any] = {
             "counters": counters,
             "epoch": self.epoch,
