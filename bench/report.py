@@ -310,5 +310,9 @@ def register(app: typer.Typer) -> None:
                 runs[suite] = _run_suite(suite, results_dir, quick, log)
                 ok, seconds, _ = runs[suite]
                 typer.echo(f"  {suite}: {'ok' if ok else 'FAILED'} in {seconds:.0f} s")
-        out = render(docs, runs)
+        runs_file = results_dir / "runs.json"
+        known: dict[str, Any] = json.loads(runs_file.read_text()) if runs_file.exists() else {}
+        known.update({k: list(v) for k, v in runs.items()})
+        runs_file.write_text(json.dumps(known, indent=2) + "\n")
+        out = render(docs, {k: (bool(v[0]), float(v[1]), str(v[2])) for k, v in known.items()})
         typer.echo(f"wrote {out}")
