@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal
 
 from pydantic import Field, field_validator
 
@@ -16,6 +15,7 @@ from shared.config import Frozen, ZenohConfig
 from shared.errors import ConfigError
 from shared.jitter import JitterConfig
 from shared.keys import check_session
+from shared.realtime import RealtimeConfig
 from shared.viz import VizConfig
 
 
@@ -43,37 +43,6 @@ class EnvForceSettings(Frozen):
         default="obstacle", description="objects whose name starts with this are obstacles"
     )
     query_interval_ms: float = Field(default=10.0, gt=0.0, le=1000.0)
-
-
-class RealtimeConfig(Frozen):
-    """How the daemon shell sets up the 1 kHz thread and the interpreter (all opt-in except
-    the GC handling, which only moves start-up objects out of the collector's way)."""
-
-    gc_freeze: bool = Field(
-        default=True, description="gc.freeze() after start-up: no full-GC pass over them"
-    )
-    gc_threshold0: int | None = Field(
-        default=50_000, ge=100, description="generation-0 threshold (None: Python's 700)"
-    )
-    switch_interval_ms: float | None = Field(
-        default=0.5, gt=0.0, le=100.0, description="sys.setswitchinterval (None: 5 ms)"
-    )
-    direct_callbacks: bool = Field(
-        default=True,
-        description="zenoh sinks on zenoh's RX thread (False: zenoh's indirect Python thread)",
-    )
-    cpu_affinity: tuple[int, ...] | None = Field(
-        default=None, description="pin the 1 kHz thread to these CPUs"
-    )
-    sched_fifo_priority: int | None = Field(
-        default=None, ge=1, le=99, description="SCHED_FIFO priority of the 1 kHz thread"
-    )
-    sched_fifo_scope: Literal["loop", "process"] = Field(
-        default="process",
-        description="SCHED_FIFO for every thread of the process existing at loop start "
-        "(zenoh's too: a GIL holder is then never preempted by other load), or for the 1 kHz "
-        "thread only (measured: GIL priority inversion, stalls up to 118 ms under load)",
-    )
 
 
 class OperatorConfig(Frozen):

@@ -2,54 +2,29 @@
 DeadlineLoop thread, signals / duration / loop error, outputs, clean shutdown (architecture
 notes).
 
-Real-time set-up (``cfg.realtime``): after start-up the heap is collected once and frozen
-(``gc.freeze()``: the tens of thousands of module/PyBullet/zenoh objects never take part in a
-collection again) and the generation-0 threshold is raised, so no multi-millisecond full
-collection lands in the 1 kHz loop; ``sys.setswitchinterval`` is lowered so a thread that
-holds the GIL gives it up quickly when the loop wakes. Opt-in for deployments: the loop thread
-pinned to CPUs (``cpu_affinity``) and/or in SCHED_FIFO (``sched_fifo_priority``; needs
-CAP_SYS_NICE — without it a warning is logged and the loop runs normally). SCHED_FIFO goes to
-every thread of the process by default (``sched_fifo_scope = "process"``): with only the loop
-thread real-time, a zenoh thread holding the GIL is preempted by ordinary load and the loop
-waits for it (measured on the shared 2 cores under load: period max 118 ms with "loop" vs
-2.8 ms with "process"). The interpreter
-settings are restored when ``run`` returns.
+Real-time set-up (``cfg.realtime``) is :mod:`shared.realtime`, shared with the remote shell.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import gc
 import json
 import logging
-import math
-import os
 import signal
-import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from operator_daemon.config import OperatorConfig, RealtimeConfig
+from operator_daemon.config import OperatorConfig
 from operator_daemon.core import OperatorCore
 from shared.errors import DeviceError
 from shared.loop import DeadlineLoop
+from shared.realtime import interpreter_tuning, jsonable, loop_thread_setup
 from shared.viz import VizSink
 from shared.zenoh_transport import ZenohTransport
 
 log = logging.getLogger(__name__)
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def write_outputs(core: OperatorCore, cfg: OperatorConfig) -> None:
@@ -61,60 +36,7 @@ def write_outputs(core: OperatorCore, cfg: OperatorConfig) -> None:
     if out.stats_json is not None:
         path: Path = out.stats_json
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(_jsonable(core.stats()), indent=2) + "\n")
-
-
-def loop_thread_setup(rt: RealtimeConfig) -> None:
-    """Runs on the 1 kHz thread before its first step: the opt-in affinity and SCHED_FIFO
-    (for that thread only). A refusal by the OS is logged, never fatal."""
-    if rt.cpu_affinity is not None:
-        try:
-            os.sched_setaffinity(0, rt.cpu_affinity)
-            log.info("1 kHz thread pinned to CPUs %s", sorted(rt.cpu_affinity))
-        except (OSError, ValueError) as err:
-            log.warning("realtime.cpu_affinity = %s refused: %s", list(rt.cpu_affinity), err)
-    if rt.sched_fifo_priority is not None:
-        try:
-            param = os.sched_param(rt.sched_fifo_priority)
-            os.sched_setscheduler(0, os.SCHED_FIFO, param)
-            others = 0
-            if rt.sched_fifo_scope == "process":
-                for tid in os.listdir("/proc/self/task"):
-                    with contextlib.suppress(ProcessLookupError):
-                        os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
-                        others += 1
-            log.info(
-                "1 kHz thread in SCHED_FIFO, priority %d%s",
-                rt.sched_fifo_priority,
-                f" (and {others - 1} other threads)" if others else "",
-            )
-        except (OSError, AttributeError) as err:
-            log.warning(
-                "realtime.sched_fifo_priority = %d refused: %s", rt.sched_fifo_priority, err
-            )
-
-
-@contextlib.contextmanager
-def interpreter_tuning(rt: RealtimeConfig) -> Iterator[None]:
-    """GC freeze / threshold and the GIL switch interval for the run; restored afterwards."""
-    old_threshold = gc.get_threshold()
-    old_switch = sys.getswitchinterval()
-    frozen = False
-    try:
-        if rt.gc_freeze:
-            gc.collect()
-            gc.freeze()
-            frozen = True
-        if rt.gc_threshold0 is not None:
-            gc.set_threshold(rt.gc_threshold0, *old_threshold[1:])
-        if rt.switch_interval_ms is not None:
-            sys.setswitchinterval(rt.switch_interval_ms / 1e3)
-        yield
-    finally:
-        sys.setswitchinterval(old_switch)
-        gc.set_threshold(*old_threshold)
-        if frozen:
-            gc.unfreeze()
+        path.write_text(json.dumps(jsonable(core.stats()), indent=2) + "\n")
 
 
 def _setup_logging() -> None:

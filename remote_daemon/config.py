@@ -6,13 +6,13 @@ from pathlib import Path
 
 from pydantic import Field
 
-from operator_daemon.config import RealtimeConfig
 from remote_daemon.mismatch import MismatchConfig
 from remote_daemon.monitor import MonitorConfig
 from remote_daemon.observer import ObserverConfig
 from remote_daemon.robot import TOOL_DOWN_XYZW, SimRobotConfig
 from shared.config import Frozen, ZenohConfig
 from shared.jitter import JitterConfig
+from shared.realtime import RealtimeConfig
 from shared.viz import VizConfig
 
 

@@ -2,7 +2,7 @@
 DeadlineLoop thread (1 kHz), signals / duration / loop error, outputs (ink CSV, stats JSON),
 clean shutdown (architecture notes).
 
-Real-time set-up is the operator shell's (:func:`operator_daemon.daemon.interpreter_tuning`:
+Real-time set-up is shared with the operator shell (:func:`shared.realtime.interpreter_tuning`:
 gc.collect + gc.freeze after start-up, a raised generation-0 threshold, a lowered GIL switch
 interval; opt-in CPU affinity / SCHED_FIFO for the loop thread), restored on return.
 """
@@ -16,12 +16,12 @@ import logging
 import signal
 from typing import Any
 
-from operator_daemon.daemon import _jsonable, interpreter_tuning, loop_thread_setup
 from remote_daemon.config import RemoteConfig
 from remote_daemon.core import RemoteCore
 from remote_daemon.scene import DEFAULT_SCENE, load_scene
 from shared.errors import DeviceError
 from shared.loop import DeadlineLoop
+from shared.realtime import interpreter_tuning, jsonable, loop_thread_setup
 from shared.viz import VizSink
 from shared.zenoh_transport import ZenohTransport
 
@@ -34,7 +34,7 @@ def write_outputs(core: RemoteCore, cfg: RemoteConfig) -> None:
         core.ink.write_csv(out.ink_csv)
     if out.stats_json is not None:
         out.stats_json.parent.mkdir(parents=True, exist_ok=True)
-        out.stats_json.write_text(json.dumps(_jsonable(core.stats()), indent=2) + "\n")
+        out.stats_json.write_text(json.dumps(jsonable(core.stats()), indent=2) + "\n")
 
 
 async def run(cfg: RemoteConfig, *, ready: asyncio.Event | None = None) -> RemoteCore:

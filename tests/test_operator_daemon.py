@@ -11,10 +11,10 @@ import threading
 
 import pytest
 
-from operator_daemon.config import OperatorConfig, RealtimeConfig
-from operator_daemon.daemon import interpreter_tuning, loop_thread_setup
+from operator_daemon.config import OperatorConfig
 from shared.config import validate
 from shared.errors import ConfigError
+from shared.realtime import RealtimeConfig, interpreter_tuning, loop_thread_setup
 
 
 def test_interpreter_tuning_is_applied_and_restored() -> None:
@@ -134,8 +134,7 @@ def test_sched_fifo_process_scope_reaches_every_thread_or_warns() -> None:
         "logging.basicConfig(level=logging.INFO)\n"
         "ev = threading.Event()\n"
         "t = threading.Thread(target=ev.wait); t.start()\n"
-        "from operator_daemon.config import RealtimeConfig\n"
-        "from operator_daemon.daemon import loop_thread_setup\n"
+        "from shared.realtime import RealtimeConfig, loop_thread_setup\n"
         "loop_thread_setup(RealtimeConfig(sched_fifo_priority=1, sched_fifo_scope='process'))\n"
         "pols = {os.sched_getscheduler(int(x)) for x in os.listdir('/proc/self/task')}\n"
         "print('POLICIES', sorted(pols)); ev.set(); t.join()\n"

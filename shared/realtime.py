@@ -1,0 +1,124 @@
+"""Real-time set-up of a daemon shell: the interpreter (GC, GIL switch interval) and the
+1 kHz thread (opt-in CPU affinity and SCHED_FIFO). Both daemons' shells use it.
+
+After start-up the heap is collected once and frozen (``gc.freeze()``: the tens of thousands of
+module/PyBullet/zenoh objects never take part in a collection again) and the generation-0
+threshold is raised, so no multi-millisecond full collection lands in the 1 kHz loop;
+``sys.setswitchinterval`` is lowered so a thread that holds the GIL gives it up quickly when
+the loop wakes. SCHED_FIFO goes to every thread of the process by default
+(``sched_fifo_scope = "process"``): with only the loop thread real-time, a zenoh thread holding
+the GIL is preempted by ordinary load and the loop waits for it (measured on the shared 2 cores
+under load: period max 118 ms with "loop" vs 2.8 ms with "process"). The interpreter settings
+are restored when the daemon's run returns.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import logging
+import math
+import os
+import sys
+from collections.abc import Iterator
+from typing import Any, Literal
+
+from pydantic import Field
+
+from shared.config import Frozen
+
+log = logging.getLogger(__name__)
+
+
+class RealtimeConfig(Frozen):
+    """How the daemon shell sets up the 1 kHz thread and the interpreter (all opt-in except
+    the GC handling, which only moves start-up objects out of the collector's way)."""
+
+    gc_freeze: bool = Field(
+        default=True, description="gc.freeze() after start-up: no full-GC pass over them"
+    )
+    gc_threshold0: int | None = Field(
+        default=50_000, ge=100, description="generation-0 threshold (None: Python's 700)"
+    )
+    switch_interval_ms: float | None = Field(
+        default=0.5, gt=0.0, le=100.0, description="sys.setswitchinterval (None: 5 ms)"
+    )
+    direct_callbacks: bool = Field(
+        default=True,
+        description="zenoh sinks on zenoh's RX thread (False: zenoh's indirect Python thread)",
+    )
+    cpu_affinity: tuple[int, ...] | None = Field(
+        default=None, description="pin the 1 kHz thread to these CPUs"
+    )
+    sched_fifo_priority: int | None = Field(
+        default=None, ge=1, le=99, description="SCHED_FIFO priority of the 1 kHz thread"
+    )
+    sched_fifo_scope: Literal["loop", "process"] = Field(
+        default="process",
+        description="SCHED_FIFO for every thread of the process existing at loop start "
+        "(zenoh's too: a GIL holder is then never preempted by other load), or for the 1 kHz "
+        "thread only (measured: GIL priority inversion, stalls up to 118 ms under load)",
+    )
+
+
+def jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def loop_thread_setup(rt: RealtimeConfig) -> None:
+    """Runs on the 1 kHz thread before its first step: the opt-in affinity and SCHED_FIFO
+    (for that thread only). A refusal by the OS is logged, never fatal."""
+    if rt.cpu_affinity is not None:
+        try:
+            os.sched_setaffinity(0, rt.cpu_affinity)
+            log.info("1 kHz thread pinned to CPUs %s", sorted(rt.cpu_affinity))
+        except (OSError, ValueError) as err:
+            log.warning("realtime.cpu_affinity = %s refused: %s", list(rt.cpu_affinity), err)
+    if rt.sched_fifo_priority is not None:
+        try:
+            param = os.sched_param(rt.sched_fifo_priority)
+            os.sched_setscheduler(0, os.SCHED_FIFO, param)
+            others = 0
+            if rt.sched_fifo_scope == "process":
+                for tid in os.listdir("/proc/self/task"):
+                    with contextlib.suppress(ProcessLookupError):
+                        os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+                        others += 1
+            log.info(
+                "1 kHz thread in SCHED_FIFO, priority %d%s",
+                rt.sched_fifo_priority,
+                f" (and {others - 1} other threads)" if others else "",
+            )
+        except (OSError, AttributeError) as err:
+            log.warning(
+                "realtime.sched_fifo_priority = %d refused: %s", rt.sched_fifo_priority, err
+            )
+
+
+@contextlib.contextmanager
+def interpreter_tuning(rt: RealtimeConfig) -> Iterator[None]:
+    """GC freeze / threshold and the GIL switch interval for the run; restored afterwards."""
+    old_threshold = gc.get_threshold()
+    old_switch = sys.getswitchinterval()
+    frozen = False
+    try:
+        if rt.gc_freeze:
+            gc.collect()
+            gc.freeze()
+            frozen = True
+        if rt.gc_threshold0 is not None:
+            gc.set_threshold(rt.gc_threshold0, *old_threshold[1:])
+        if rt.switch_interval_ms is not None:
+            sys.setswitchinterval(rt.switch_interval_ms / 1e3)
+        yield
+    finally:
+        sys.setswitchinterval(old_switch)
+        gc.set_threshold(*old_threshold)
+        if frozen:
+            gc.unfreeze()
