@@ -48,9 +48,29 @@ def proxy(
         Path | None, typer.Option(help="write the bound addresses as JSON once listening")
     ] = None,
     quiet: Annotated[bool, typer.Option(help="no live table on the terminal")] = False,
+    warmup_s: Annotated[
+        float,
+        typer.Option(
+            help="seconds after the first packet with the profile's delay but no loss, "
+            "duplication or reordering (so zenoh's UDP link handshake completes)"
+        ),
+    ] = 0.0,
+    tcp_loss: Annotated[
+        str | None,
+        typer.Option(
+            help="override both directions' tcp_loss: 'retransmit' (a lost chunk arrives "
+            "one RTO later) or 'none' (TCP is exempt from loss)"
+        ),
+    ] = None,
 ) -> None:
     """Forward UDP/TCP links through the emulated link until Ctrl-C / SIGTERM."""
     prof = profiles.get(profile)
+    if tcp_loss is not None:
+        if tcp_loss not in ("retransmit", "none"):
+            raise ConfigError(f"--tcp-loss must be 'retransmit' or 'none', got {tcp_loss!r}")
+        prof = profiles.profile_with(prof, tcp_loss=tcp_loss, name=prof.name)  # type: ignore[arg-type]
+    if warmup_s < 0:
+        raise ConfigError(f"--warmup-s must be ≥ 0, got {warmup_s}")
     udp_specs = tuple(udp or ())
     tcp_specs = tuple(tcp or ())
     for spec in (*udp_specs, *tcp_specs):
@@ -66,6 +86,7 @@ def proxy(
         stats_interval_s=stats_interval_s,
         ready_file=ready_file,
         live=not quiet,
+        warmup_s=warmup_s,
     )
     asyncio.run(run(cfg))
 
@@ -126,3 +147,7 @@ def main() -> None:
     except TeleopError as err:
         typer.echo(f"{type(err).__name__}: {err}", err=True)
         raise SystemExit(1) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -200,6 +200,13 @@ class DirectionConfig(Frozen):
         gt=0.0,
         description="byte streams cannot lose data: a 'lost' chunk is retransmitted this much later",
     )
+    tcp_loss: Literal["retransmit", "none"] = Field(
+        default="retransmit",
+        description="what this direction's loss does to byte streams (TCP): 'retransmit' "
+        "turns each loss decision into a tcp_rto_ms delay (real TCP on a lossy path); "
+        "'none' exempts streams from loss (only datagrams are lost; delay, rate and the "
+        "PDU session still apply)",
+    )
 
     @model_validator(mode="after")
     def _one_bottleneck(self) -> DirectionConfig:

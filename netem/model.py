@@ -82,6 +82,7 @@ class DirectionStats:
     duplicated: int = 0
     reordered: int = 0
     retransmitted: int = 0
+    unimpaired: int = 0  # submitted with impaired=False (the proxy's warm-up)
 
 
 class LinkDirection:
@@ -136,16 +137,22 @@ class LinkDirection:
         """Packets waiting in the bottleneck queue at ``now_ns``."""
         return 0 if self._bottleneck is None else self._bottleneck.backlog(now_ns)
 
-    def submit(self, size_bytes: int, now_ns: int) -> list[int]:
-        """A datagram of ``size_bytes`` sent at ``now_ns``: its delivery times in ns."""
+    def submit(self, size_bytes: int, now_ns: int, *, impaired: bool = True) -> list[int]:
+        """A datagram of ``size_bytes`` sent at ``now_ns``: its delivery times in ns.
+
+        ``impaired=False`` (the proxy's warm-up) skips loss, duplication and reordering and
+        draws nothing from their random streams, so the decisions after a warm-up are the
+        same sequence as without one; the PDU session, bottleneck and delay still apply."""
         st = self.stats
         st.submitted += 1
+        if not impaired:
+            st.unimpaired += 1
         t = now_ns if self.session is None else self.session.admit(now_ns)
-        if self._loss.lost():
+        if impaired and self._loss.lost():
             st.dropped_loss += 1
             return []
         copies = 1
-        if self._dup_p and self._rng.random() < self._dup_p:
+        if impaired and self._dup_p and self._rng.random() < self._dup_p:
             copies = 2
             st.duplicated += 1
         out: list[int] = []
@@ -157,7 +164,7 @@ class LinkDirection:
                     st.dropped_queue += 1
                     continue
                 depart = d
-            if self._reorder_p and self._rng.random() < self._reorder_p:
+            if impaired and self._reorder_p and self._rng.random() < self._reorder_p:
                 st.reordered += 1
                 out.append(depart)
                 continue
@@ -169,19 +176,24 @@ class LinkDirection:
         st.delivered += len(out)
         return out
 
-    def submit_stream(self, size_bytes: int, now_ns: int) -> int:
+    def submit_stream(self, size_bytes: int, now_ns: int, *, impaired: bool = True) -> int:
         """A chunk of a byte stream (TCP) sent at ``now_ns``: when it is delivered.
 
-        Streams are never dropped, duplicated or reordered: a loss decision becomes a
-        retransmission ``tcp_rto_ms`` later (at most 16 in a row), the bottleneck queue is
-        unbounded (the caller applies back-pressure), and delivery is in order.
+        Streams are never dropped, duplicated or reordered: with ``tcp_loss = "retransmit"``
+        a loss decision becomes a retransmission ``tcp_rto_ms`` later (at most 16 in a row);
+        with ``tcp_loss = "none"`` (or ``impaired=False``) no loss is drawn at all. The
+        bottleneck queue is unbounded (the caller applies back-pressure), and delivery is
+        in order.
         """
         st = self.stats
         st.submitted += 1
+        if not impaired:
+            st.unimpaired += 1
         t = now_ns if self.session is None else self.session.admit(now_ns)
         retries = 0
-        while retries < MAX_STREAM_RETRANSMITS and self._loss.lost():
-            retries += 1
+        if impaired and self.config.tcp_loss == "retransmit":
+            while retries < MAX_STREAM_RETRANSMITS and self._loss.lost():
+                retries += 1
         st.retransmitted += retries
         depart = t
         if self._bottleneck is not None:
@@ -193,6 +205,33 @@ class LinkDirection:
         self._last_stream_ns = deliver
         st.delivered += 1
         return deliver
+
+
+class Warmup:
+    """When impairments start: ``warmup_ns`` after the first packet seen (0: at once).
+
+    During the warm-up packets get the profile's delay but no loss, duplication or
+    reordering, so connections and their handshakes establish before the impairments
+    start, as when tc netem is applied to a link already in use. The clock starts at the
+    first packet (not at start-up) because a client may take seconds to start."""
+
+    def __init__(self, warmup_ns: int) -> None:
+        if warmup_ns < 0:
+            raise ValueError(f"warmup_ns must be ≥ 0, got {warmup_ns}")
+        self.warmup_ns = warmup_ns
+        self.first_ns: int | None = None
+
+    def impaired(self, now_ns: int) -> bool:
+        """Whether a packet sent at ``now_ns`` is impaired (the first call starts the clock)."""
+        if self.warmup_ns == 0:
+            return True
+        if self.first_ns is None:
+            self.first_ns = now_ns
+        return now_ns - self.first_ns >= self.warmup_ns
+
+    def ends_ns(self) -> int | None:
+        """When the warm-up ends (None: no packet yet)."""
+        return None if self.first_ns is None else self.first_ns + self.warmup_ns
 
 
 class Link:

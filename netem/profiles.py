@@ -241,10 +241,12 @@ def profile_with(
     loss_pct: float | None = None,
     loss_model: Literal["bernoulli", "gilbert-elliott"] = "bernoulli",
     mean_burst_packets: float = 4.0,
+    tcp_loss: Literal["retransmit", "none"] | None = None,
     name: str | None = None,
 ) -> Profile:
-    """``base`` with ``delay_ms`` added to each direction's one-way delay and its loss
-    replaced by ``loss_pct`` of ``loss_model`` in each direction (for the drawing benchmark)."""
+    """``base`` with ``delay_ms`` added to each direction's one-way delay, its loss
+    replaced by ``loss_pct`` of ``loss_model`` in each direction, and (when given) each
+    direction's ``tcp_loss`` set (for the drawing benchmark)."""
     prof = get(base) if isinstance(base, str) else base
     if delay_ms is not None and delay_ms < 0:
         raise ProfileError(f"delay_ms must be ≥ 0, got {delay_ms}")
@@ -268,6 +270,8 @@ def profile_with(
                     f"loss_model must be 'bernoulli' or 'gilbert-elliott', got {loss_model!r}"
                 )
             update["loss"] = loss
+        if tcp_loss is not None:
+            update["tcp_loss"] = tcp_loss
         return d.model_copy(update=update)
 
     suffix = []
@@ -275,6 +279,8 @@ def profile_with(
         suffix.append(f"+{delay_ms:g}ms")
     if loss_pct is not None:
         suffix.append(f"{loss_model}-{loss_pct:g}pct")
+    if tcp_loss is not None and tcp_loss != "retransmit":
+        suffix.append(f"tcp-loss-{tcp_loss}")
     new_name = name or "-".join([prof.name, *suffix])
     return Profile(
         name=new_name,

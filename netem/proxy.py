@@ -14,8 +14,17 @@ target is **B** (remote): client → target uses ``a_to_b``, target → client u
   target's replies come back through the proxy to that client. Datagrams can be dropped,
   delayed, duplicated, reordered and rate-limited.
 * TCP: each accepted connection gets one upstream connection; chunks are delayed and
-  rate-limited only, in order; a "lost" chunk is delivered one RTO later (what TCP's
-  retransmission looks like from above), so the stream is never corrupted.
+  rate-limited only, in order; with the direction's ``tcp_loss = "retransmit"`` (default) a
+  "lost" chunk is delivered one RTO later (what TCP's retransmission looks like from
+  above), so the stream is never corrupted; ``tcp_loss = "none"`` exempts streams from loss.
+
+Warm-up (``warmup_s``): for that long after the first packet, every packet gets the
+profile's delay but no loss, duplication or reordering (:class:`netem.model.Warmup`). Why:
+zenoh opens its UDP link once, with a handshake, when the session starts, and does not
+retry it while the TCP link is up (checked with zenoh 1.10.2, docs/netem.md): on a path that
+loses 50 % from the first packet the handshake rarely completes, the best-effort kinematics
+silently ride TCP, and the emulated loss becomes retransmission delay. A warm-up emulates
+applying tc netem to a link that is already up.
 
 Each forwarder has its own :class:`~netem.model.Link` seeded from ``(seed, proto, index)``.
 """
@@ -43,7 +52,7 @@ import numpy as np
 from pydantic import Field
 
 from netem.config import Profile
-from netem.model import Link, LinkDirection, derive_seed
+from netem.model import Link, LinkDirection, Warmup, derive_seed
 from shared.config import Frozen
 from shared.errors import ConfigError, TransportError
 
@@ -98,6 +107,12 @@ class ProxyConfig(Frozen):
         default=None, description="JSON of the bound addresses, written once listening"
     )
     live: bool = True
+    warmup_s: float = Field(
+        default=0.0,
+        ge=0.0,
+        description="after the first packet, this long with the profile's delay but no loss, "
+        "duplication or reordering (links establish before impairments start)",
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -211,6 +226,7 @@ class FlowStats:
             "duplicated": st.duplicated,
             "reordered": st.reordered,
             "retransmitted": st.retransmitted,
+            "unimpaired": st.unimpaired,
             "send_errors": self.send_errors,
             "queue_packets": self.direction.backlog(now_ns),
             "pdu_setups": 0 if self.direction.session is None else self.direction.session.setups,
@@ -238,12 +254,18 @@ class _Forwarder:
     proto: Literal["udp", "tcp"]
 
     def __init__(
-        self, listen: Addr, target: Addr, link: Link, scheduler: DeliveryScheduler
+        self,
+        listen: Addr,
+        target: Addr,
+        link: Link,
+        scheduler: DeliveryScheduler,
+        warmup: Warmup | None = None,
     ) -> None:
         self.listen = listen
         self.target = target
         self.link = link
         self.scheduler = scheduler
+        self.warmup = warmup if warmup is not None else Warmup(0)
         self.up = FlowStats(link.a_to_b)
         self.down = FlowStats(link.b_to_a)
         self.bound: Addr = listen
@@ -266,9 +288,14 @@ class UdpForwarder(_Forwarder):
     proto = "udp"
 
     def __init__(
-        self, listen: Addr, target: Addr, link: Link, scheduler: DeliveryScheduler
+        self,
+        listen: Addr,
+        target: Addr,
+        link: Link,
+        scheduler: DeliveryScheduler,
+        warmup: Warmup | None = None,
     ) -> None:
-        super().__init__(listen, target, link, scheduler)
+        super().__init__(listen, target, link, scheduler, warmup)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._sock: socket.socket | None = None
         self._upstream: dict[Any, socket.socket] = {}
@@ -346,7 +373,7 @@ class UdpForwarder(_Forwarder):
 
     def _forward(self, flow: FlowStats, data: bytes, send: Callable[[], None]) -> None:
         now = time.monotonic_ns()
-        times = flow.direction.submit(len(data), now)
+        times = flow.direction.submit(len(data), now, impaired=self.warmup.impaired(now))
         flow.record(len(data), now, times)
         for t in times:
             if t - now <= IMMEDIATE_NS:
@@ -379,9 +406,14 @@ class TcpForwarder(_Forwarder):
     proto = "tcp"
 
     def __init__(
-        self, listen: Addr, target: Addr, link: Link, scheduler: DeliveryScheduler
+        self,
+        listen: Addr,
+        target: Addr,
+        link: Link,
+        scheduler: DeliveryScheduler,
+        warmup: Warmup | None = None,
     ) -> None:
-        super().__init__(listen, target, link, scheduler)
+        super().__init__(listen, target, link, scheduler, warmup)
         self._server: asyncio.Server | None = None
         self._conns: set[asyncio.Task[None]] = set()
         self.connections = 0
@@ -475,7 +507,8 @@ class TcpForwarder(_Forwarder):
                 if not data:
                     break
                 now = time.monotonic_ns()
-                last = flow.direction.submit_stream(len(data), now)
+                impaired = self.warmup.impaired(now)
+                last = flow.direction.submit_stream(len(data), now, impaired=impaired)
                 flow.record(len(data), now, [last])
                 pending += len(data)
                 if pending >= STREAM_PENDING_LIMIT_BYTES:
@@ -505,14 +538,15 @@ class Proxy:
         self.cfg = cfg
         self.scheduler = DeliveryScheduler()
         self.forwarders: list[UdpForwarder | TcpForwarder] = []
+        self.warmup = Warmup(round(cfg.warmup_s * 1e9))  # one clock for every forwarder
         for i, spec in enumerate(cfg.udp):
             listen, target = parse_forward(spec)
             link = Link(cfg.profile, derive_seed(cfg.seed, f"udp:{i}"))
-            self.forwarders.append(UdpForwarder(listen, target, link, self.scheduler))
+            self.forwarders.append(UdpForwarder(listen, target, link, self.scheduler, self.warmup))
         for i, spec in enumerate(cfg.tcp):
             listen, target = parse_forward(spec)
             link = Link(cfg.profile, derive_seed(cfg.seed, f"tcp:{i}"))
-            self.forwarders.append(TcpForwarder(listen, target, link, self.scheduler))
+            self.forwarders.append(TcpForwarder(listen, target, link, self.scheduler, self.warmup))
         if not self.forwarders:
             raise ConfigError("give at least one --udp LISTEN=TARGET or --tcp LISTEN=TARGET")
         self.started_ns = time.monotonic_ns()
@@ -541,6 +575,7 @@ class Proxy:
 
     def snapshot(self) -> dict[str, Any]:
         now = time.monotonic_ns()
+        ends = self.warmup.ends_ns()
         late = np.fromiter(self.scheduler.lateness_us, dtype=float)
         lq = np.percentile(late, [50, 99]).tolist() if late.size else [float("nan")] * 2
         return _json_safe(
@@ -549,6 +584,12 @@ class Proxy:
                 "profile_version": self.cfg.profile.version,
                 "seed": self.cfg.seed,
                 "uptime_s": (now - self.started_ns) / 1e9,
+                "warmup_s": self.cfg.warmup_s,
+                "impaired": self.cfg.warmup_s == 0.0 or (ends is not None and now >= ends),
+                "tcp_loss": {
+                    "a_to_b": self.cfg.profile.a_to_b.tcp_loss,
+                    "b_to_a": self.cfg.profile.b_to_a.tcp_loss,
+                },
                 "scheduled_pending": self.scheduler.pending(),
                 "delivery_late_p50_us": lq[0],
                 "delivery_late_p99_us": lq[1],

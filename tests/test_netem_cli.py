@@ -87,6 +87,16 @@ def test_proxy_needs_a_forward() -> None:
             "ProfileError: mahimahi trace '{d}/t.up' line 3",
         ),
         ({}, ["proxy", "--udp", "nonsense"], "ConfigError: a forward must look like"),
+        (
+            {},
+            ["proxy", "--udp", "127.0.0.1:0=127.0.0.1:9", "--tcp-loss", "drop"],
+            "ConfigError: --tcp-loss must be 'retransmit' or 'none', got 'drop'",
+        ),
+        (
+            {},
+            ["proxy", "--udp", "127.0.0.1:0=127.0.0.1:9", "--warmup-s", "-1"],
+            "ConfigError: --warmup-s must be ≥ 0, got -1.0",
+        ),
     ],
 )
 def test_bad_input_gives_one_line_error(
@@ -140,6 +150,10 @@ def test_sigterm_shuts_down_cleanly_and_writes_stats(tmp_path: Path) -> None:
             str(stats),
             "--seed",
             "3",
+            "--warmup-s",
+            "0.5",
+            "--tcp-loss",
+            "none",
         ],
         stdout=subprocess.DEVNULL,
         stderr=err_file,
@@ -165,3 +179,16 @@ def test_sigterm_shuts_down_cleanly_and_writes_stats(tmp_path: Path) -> None:
     snap = json.loads(stats.read_text())
     assert snap["profile"] == "5g-single" and snap["seed"] == 3
     assert snap["forwarders"][0]["a_to_b"]["packets"] == 5
+    assert snap["warmup_s"] == 0.5 and snap["tcp_loss"] == {"a_to_b": "none", "b_to_a": "none"}
+    assert snap["forwarders"][0]["a_to_b"]["unimpaired"] == 5  # sent inside the warm-up
+
+
+def test_python_dash_m_netem_runs_the_cli() -> None:
+    res = subprocess.run(
+        [sys.executable, "-m", "netem", "profiles", "list"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert res.returncode == 0, res.stderr
+    assert any(line.startswith("5g-single") for line in res.stdout.splitlines())

@@ -14,7 +14,7 @@ from netem.config import (
     Profile,
     RateConfig,
 )
-from netem.model import Link, LinkDirection, PduSession, derive_seed
+from netem.model import Link, LinkDirection, PduSession, Warmup, derive_seed
 
 MS = 1_000_000
 
@@ -196,3 +196,51 @@ def test_long_simulated_run_is_fast_enough() -> None:
     d = LinkDirection(DirectionConfig(base_delay_ms=5.0, jitter=JitterConfig(jitter_ms=1.0)), 1)
     x = _one_way(d, 100_000)  # 100 simulated seconds
     assert x.size == 100_000
+
+
+def test_unimpaired_datagrams_keep_delay_and_draw_no_loss() -> None:
+    cfg = DirectionConfig(
+        base_delay_ms=5.0, loss=BernoulliLoss(loss_pct=50.0), duplicate_pct=20.0, reorder_pct=20.0
+    )
+    warm = LinkDirection(cfg, seed=9)
+    for i in range(500):  # the warm-up: every packet delivered once, with the delay
+        assert warm.submit(64, i * MS, impaired=False) == [i * MS + 5 * MS]
+    assert warm.stats.unimpaired == 500 and warm.stats.dropped_loss == 0
+    assert warm.stats.duplicated == 0 and warm.stats.reordered == 0
+    # the loss/duplication/reorder streams were not consumed: afterwards the decisions are
+    # those of a fresh direction with the same seed
+    cold = LinkDirection(cfg, seed=9)
+    after = [len(warm.submit(64, (500 + i) * MS)) for i in range(2000)]
+    fresh = [len(cold.submit(64, (500 + i) * MS)) for i in range(2000)]
+    assert after == fresh
+    assert 0.4 < after.count(0) / 2000 < 0.6
+
+
+def test_stream_loss_none_never_retransmits() -> None:
+    lossy = DirectionConfig(base_delay_ms=10.0, loss=BernoulliLoss(loss_pct=50.0))
+    none = LinkDirection(lossy.model_copy(update={"tcp_loss": "none"}), seed=3)
+    retx = LinkDirection(lossy, seed=3)
+    assert lossy.tcp_loss == "retransmit"
+    t_none = [none.submit_stream(1000, i * MS) for i in range(1000)]
+    t_retx = [retx.submit_stream(1000, i * MS) for i in range(1000)]
+    assert max(t - i * MS for i, t in enumerate(t_retx)) >= 200 * MS  # one RTO at least
+    assert t_none == [i * MS + 10 * MS for i in range(1000)]
+    assert none.stats.retransmitted == 0
+    assert retx.stats.retransmitted > 300  # ≈ 1000 at 50 % (geometric, mean 1)
+    # datagrams on a tcp_loss="none" direction are still lost
+    assert 0.4 < sum(not none.submit(64, (1000 + i) * MS) for i in range(1000)) / 1000 < 0.6
+    # and the warm-up exempts streams too
+    assert retx.submit_stream(1000, 3000 * MS, impaired=False) >= 3010 * MS
+    assert retx.stats.unimpaired == 1
+
+
+def test_warmup_starts_at_the_first_packet() -> None:
+    w = Warmup(100 * MS)
+    assert w.ends_ns() is None
+    assert not w.impaired(5000 * MS)  # first packet: starts the clock
+    assert w.ends_ns() == 5100 * MS
+    assert not w.impaired(5099 * MS)
+    assert w.impaired(5100 * MS)
+    assert Warmup(0).impaired(0)
+    with pytest.raises(ValueError, match="≥ 0"):
+        Warmup(-1)

@@ -224,3 +224,57 @@ def test_port_in_use_names_it() -> None:
     with pytest.raises(TransportError, match=f"cannot listen on udp 127.0.0.1:{port}"):
         asyncio.run(main())
     taken.close()
+
+
+def test_warmup_forwards_without_loss_then_loss_starts() -> None:
+    lost = DirectionConfig(base_delay_ms=1.0, loss=BernoulliLoss(loss_pct=100.0))
+    prof = Profile(name="t", a_to_b=lost, b_to_a=lost)
+    with udp_echo() as eport:
+        cfg = ProxyConfig(
+            profile=prof, udp=(f"127.0.0.1:0=127.0.0.1:{eport}",), live=False, warmup_s=1.0
+        )
+        with running_proxy(cfg) as proxy:
+            c = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            c.settimeout(DEADLINE_S)
+            port = _listen_port(proxy, "udp")
+            c.sendto(b"first", ("127.0.0.1", port))  # starts the warm-up clock
+            assert c.recv(100) == b"first"
+            assert proxy.snapshot()["impaired"] is False
+            ends = proxy.warmup.ends_ns()
+            assert ends is not None
+            while time.monotonic_ns() < ends:  # a 1 s condition with a deadline
+                time.sleep(0.05)
+            c.settimeout(0.3)
+            for i in range(5):
+                c.sendto(b"late%d" % i, ("127.0.0.1", port))
+            with pytest.raises(TimeoutError):
+                c.recv(100)
+            c.close()
+            snap = proxy.snapshot()
+    up = snap["forwarders"][0]["a_to_b"]
+    assert snap["impaired"] is True and snap["warmup_s"] == 1.0
+    assert up["packets"] == 6 and up["unimpaired"] == 1 and up["dropped_loss"] == 5
+
+
+def test_tcp_loss_none_passes_streams_without_retransmission() -> None:
+    lossy = DirectionConfig(loss=BernoulliLoss(loss_pct=50.0), tcp_rto_ms=500.0, tcp_loss="none")
+    prof = Profile(name="t", a_to_b=lossy, b_to_a=lossy)
+    srv, t = _tcp_echo_server()
+    cfg = ProxyConfig(
+        profile=prof, tcp=(f"127.0.0.1:0=127.0.0.1:{srv.getsockname()[1]}",), live=False
+    )
+    with running_proxy(cfg) as proxy:
+        c = socket.create_connection(("127.0.0.1", _listen_port(proxy, "tcp")), timeout=5.0)
+        rtts = []
+        for i in range(20):
+            t0 = time.monotonic()
+            c.sendall(b"m%02d" % i)
+            assert c.recv(100) == b"m%02d" % i
+            rtts.append(time.monotonic() - t0)
+        c.close()
+        snap = proxy.snapshot()
+    t.join(DEADLINE_S)
+    srv.close()
+    assert snap["tcp_loss"] == {"a_to_b": "none", "b_to_a": "none"}
+    assert snap["forwarders"][0]["a_to_b"]["retransmitted"] == 0
+    assert max(rtts) < 0.5  # never one 500 ms RTO (20 chunks at 50 % would retransmit ~10)
