@@ -333,6 +333,16 @@ def register(app: typer.Typer) -> None:
         live: bool = typer.Option(
             False, "--live", help="run the daemons as processes over Zenoh through the proxy"
         ),
+        live_warmup_s: float = typer.Option(
+            2.0,
+            help="--live: the proxy forwards with delay only for this long after the first "
+            "packet, so zenoh's UDP link is up before loss starts",
+        ),
+        live_tcp_loss: str = typer.Option(
+            "retransmit",
+            help="--live: what the loss does to the TCP (model/control) link: retransmit "
+            "(a lost chunk arrives one RTO later) or none (loss on the UDP link only)",
+        ),
         workers: int = typer.Option(
             max(1, min(2, os.cpu_count() or 1)), help="parallel sim workers"
         ),
@@ -383,10 +393,14 @@ def register(app: typer.Typer) -> None:
         if quick:
             conds.append(replace(base, network_delay_ms=loss_delay_ms))
         conds = list(dict.fromkeys(conds))
+        if live_tcp_loss not in {"retransmit", "none"}:
+            raise ConfigError(f"--live-tcp-loss must be retransmit or none, got {live_tcp_loss!r}")
         if live:
             from bench.live import run_live_drawing
 
-            rows = [run_live_drawing(c) for c in conds]
+            rows = [
+                run_live_drawing(c, warmup_s=live_warmup_s, tcp_loss=live_tcp_loss) for c in conds
+            ]
         else:
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 rows = list(pool.map(run_sim, conds))
@@ -396,6 +410,11 @@ def register(app: typer.Typer) -> None:
                 f"alg {'on ' if r['algorithm'] else 'off'} loss {r['loss_pct']:>3g}% → mean "
                 f"{r['mean_error_mm']} mm max {r['max_error_mm']} mm cover {r['coverage_2mm_pct']} % "
                 f"force {r['force_mean_n']}/{r['force_peak_n']} N ({r.get('wall_s')} s)"
+                + (
+                    f" udp dropped {r['udp_drop_pct']} % tcp retx {r['tcp_retx']}"
+                    if r["mode"] == "live"
+                    else ""
+                )
             )
         for line in check_targets(rows):
             typer.echo(line)
@@ -431,6 +450,8 @@ def register(app: typer.Typer) -> None:
                 "one_way": one_way,
                 "seed": seed,
                 "live": live,
+                "live_warmup_s": live_warmup_s if live else None,
+                "live_tcp_loss": live_tcp_loss if live else None,
                 "board": asdict(board),
                 "side_m": side_m,
                 "drawing_speed_m_s": drawing_speed_m_s,

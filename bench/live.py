@@ -12,6 +12,10 @@ given explicit endpoints, so the emulator cannot be bypassed)::
     teleop-remote --listen tcp/127.0.0.1:RT --listen udp/127.0.0.1:RU
 
 Reliable model/control traffic rides the TCP link, best-effort kinematics the UDP link.
+The proxy runs with ``--warmup-s`` (``LiveOptions.warmup_s``, 2 s, whatever the profile):
+delay only for that long after the first packet, because zenoh's UDP link handshake lost to
+the emulated loss is retried only every 11-14 s, and meanwhile the kinematics ride TCP
+(docs/netem.md). ``LiveOptions.tcp_loss`` ("none") can exempt the TCP link from the loss.
 
 :class:`LiveSession` is a context manager: ``start()`` brings the three up in order (remote,
 proxy, operator) and waits for each to say it is ready (the daemons' ``running session``
@@ -158,6 +162,12 @@ class LiveOptions:
     session: str = "live"
     viz_rrd: bool = False  # both daemons --viz save into the output directory
     direct: bool = False  # no proxy: the operator connects to the remote (loops baseline)
+    # the proxy's --warmup-s (any profile): delay only for this long after the first packet,
+    # so zenoh's UDP link handshake completes before loss starts (see netem.proxy)
+    warmup_s: float = 2.0
+    # what the loss does to the TCP link: None keeps the profile's tcp_loss ("retransmit"
+    # unless the profile says otherwise); "none" limits the loss to the UDP link
+    tcp_loss: str | None = None
     jitter_mode: str | None = None  # both daemons' jitter.mode ("passthrough": no buffer)
     operator_args: tuple[str, ...] = ()
     remote_args: tuple[str, ...] = ()
@@ -332,6 +342,9 @@ class LiveSession:
             "--stats-json",
             str(f["proxy_stats"]),
             "--quiet",
+            "--warmup-s",
+            str(self.opts.warmup_s),
+            *(() if self.opts.tcp_loss is None else ("--tcp-loss", self.opts.tcp_loss)),
         ]
 
     def operator_argv(self) -> list[str]:
@@ -543,13 +556,34 @@ def summary_of(res: LiveResult) -> dict[str, Any]:
     }
 
 
-def run_live_drawing(cond: Any, out_dir: Path | None = None) -> dict[str, Any]:
+def proxy_loss_of(snap: dict[str, Any] | None) -> dict[str, Any]:
+    """The emulator's impaired-traffic counters per protocol: packets submitted after the
+    warm-up, dropped (UDP) and retransmitted (TCP chunks), and the UDP drop fraction."""
+    out: dict[str, Any] = {"udp_packets": 0, "udp_dropped": 0, "tcp_chunks": 0, "tcp_retx": 0}
+    for f in (snap or {}).get("forwarders", []):
+        for d in ("a_to_b", "b_to_a"):
+            st = f[d]
+            n = int(st["packets"]) - int(st.get("unimpaired", 0))
+            if f["proto"] == "udp":
+                out["udp_packets"] += n
+                out["udp_dropped"] += int(st["dropped_loss"])
+            else:
+                out["tcp_chunks"] += n
+                out["tcp_retx"] += int(st["retransmitted"])
+    n = out["udp_packets"]
+    out["udp_drop_pct"] = round(100.0 * out["udp_dropped"] / n, 2) if n else None
+    return out
+
+
+def run_live_drawing(cond: Any, out_dir: Path | None = None, **overrides: Any) -> dict[str, Any]:
     """One drawing condition live (three processes through the emulator, real time); the
-    same row as :func:`bench.drawing.run_sim` with ``mode = "live"``."""
+    same row as :func:`bench.drawing.run_sim` with ``mode = "live"``. ``overrides`` replace
+    :class:`LiveOptions` fields (e.g. ``warmup_s``, ``tcp_loss``)."""
     from bench.drawing import _row, pattern_polyline
     from bench.scoring import score_drawing
 
-    with LiveSession(options_for(cond), out_dir) as live:
+    opts = options_for(cond, **overrides)
+    with LiveSession(opts, out_dir) as live:
         live.wait_operator()
         live.stop()
         res = live.result()
@@ -557,6 +591,9 @@ def run_live_drawing(cond: Any, out_dir: Path | None = None) -> dict[str, Any]:
     score = score_drawing(res.real_xy, res.virtual_xy, pattern, res.real_force_n)
     row = _row(cond, "live", score.as_dict())
     row.update(summary_of(res))
+    row["warmup_s"] = opts.warmup_s
+    row["tcp_loss"] = opts.tcp_loss or "profile"
+    row.update(proxy_loss_of(res.proxy_stats))
     row["_real_xy"] = res.real_xy.tolist()
     row["_virtual_xy"] = res.virtual_xy.tolist()
     return row

@@ -14,13 +14,7 @@ from pathlib import Path
 import pytest
 
 from bench.drawing import BoardMotion, Condition
-from bench.live import (
-    LiveOptions,
-    LiveSession,
-    drawing_duration_s,
-    options_for,
-    run_live_drawing,
-)
+from bench.live import LiveOptions, LiveSession, drawing_duration_s, run_live_drawing
 from shared.testing import wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
@@ -91,34 +85,27 @@ def test_remote_killed_alarm_rejoin_rebuild_and_no_jump(tmp_path: Path) -> None:
     assert len(res.real_xy) > 100  # and drew again
 
 
-def test_half_the_packets_lost_the_run_completes_safely(tmp_path: Path) -> None:
-    """50 % loss in both directions on every link (lossy UDP, retransmitting TCP).
+def test_half_the_packets_lost_the_run_still_draws(tmp_path: Path) -> None:
+    """50 % Bernoulli loss in both directions on both links: kinematics on lossy UDP, the
+    model/control TCP link retransmitting (a lost chunk arrives one 200 ms RTO later).
 
-    Measured: at 50 % the zenoh UDP link's handshake through the proxy does not complete
-    within the run, so kinematics fall back to the TCP link, where the emulated loss turns
-    into retransmission delays (probe RTT of seconds) and the snapshot request times out:
-    the operator never loads its twin, so nothing is drawn. What must hold regardless: the
-    run completes, both daemons shut down cleanly with their stats, the emulator lost or
-    retransmitted about half of the packets, and the remote stayed safe (the watchdog held
-    the robot whenever the operator went silent, no command step above the speed limit).
-    """
+    The proxy's 2 s warm-up (``LiveOptions.warmup_s``: delay only, from the first packet) lets
+    zenoh's UDP link handshake complete before the loss starts; without it the handshake is
+    lost, zenoh retries it only every 11-14 s, kinematics ride TCP and nothing is drawn
+    (docs/netem.md). Measured on the shared 2 cores: ≈ 14 s, mean error 0.12 mm, coverage
+    100 %, 50.4 % of the impaired datagrams dropped."""
     cond = Condition(side_m=SIDE_M, drawing_speed_m_s=SPEED_M_S, loss_pct=50.0, seed=5)
-    opts = options_for(cond)
-    with LiveSession(opts, tmp_path) as live:
-        assert live.wait_operator() == 0
-        live.stop()
-        res = live.result()
-    assert res.operator_stats["counters"]["published"] > 1000
-    rem = res.remote_stats
-    assert rem["counters"]["operator_samples"] > 100  # some got through
-    step_limit_m = 0.25 * (1.0 / rem["controller_hz"])
-    assert rem["max_command_step_m"] <= step_limit_m * 1.001
-    assert rem["counters"]["watchdog_holds"] >= 1
-    proxy = res.proxy_stats
-    assert proxy is not None
-    sent = hit = 0
-    for f in proxy["forwarders"]:
-        for d in ("a_to_b", "b_to_a"):
-            sent += f[d]["packets"]
-            hit += f[d]["dropped_loss"] + f[d]["retransmitted"]
-    assert sent > 1000 and 0.3 < hit / sent < 1.0, (hit, sent)
+    row = run_live_drawing(cond, tmp_path)
+    assert row["warmup_s"] == 2.0 and row["tcp_loss"] == "profile"
+    # the emulator really lost half of the kinematic datagrams (after the warm-up)
+    assert row["udp_packets"] > 5000, row
+    assert 45.0 < row["udp_drop_pct"] < 55.0, row
+    assert row["tcp_retx"] > 0, row  # and the TCP link saw the loss as retransmissions
+    assert row["remote_lost"] > 1000 and row["operator_lost"] > 1000, row
+    # ... and the run still drew, accurately
+    assert row["real_ink_points"] > 200 and row["virtual_ink_points"] > 200, row
+    assert row["mean_error_mm"] is not None and row["mean_error_mm"] < 3.0, row
+    assert row["coverage_2mm_pct"] is not None and row["coverage_2mm_pct"] > 80.0, row
+    rem = json.loads((tmp_path / "remote_stats.json").read_text())
+    step_limit_m = 0.25 * (1.0 / rem["controller_hz"])  # max_speed_m_s · control period
+    assert rem["max_command_step_m"] <= step_limit_m * 1.001, rem["max_command_step_m"]
