@@ -30,25 +30,34 @@ REPORT_SUITES: dict[str, list[str]] = {
     "drawing": ["--loss", "10,25,50", "--loss-model", "bernoulli,gilbert-elliott"],
     "monitor": [],
     "rerun": [],
+    "operator": [],
 }
 
 TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
     # suite: (metric, comparison, bound, what) — checked and printed, never hidden
-    "transport": [
-        ("zenoh_oneway_p99_us", "<=", 1500.0, "Zenoh p99 ≤ 1.5 ms"),
-        ("sample_bytes_1obj", "<=", 64.0, "1-object sample ≤ 64 B"),
-        ("burst_mesh_bytes_lost", "<=", 0.0, "no mesh byte lost"),
-    ],
     "netem": [
         ("ideal_added_p50_us", "<=", 100.0, "proxy adds ≤ 100 µs p50 (ideal)"),
         ("ideal_added_p99_us", "<=", 500.0, "proxy adds ≤ 500 µs p99 (ideal)"),
     ],
     "loops": [
         ("loop_b_p50_ms", "<=", 7.36, "loop B p50 below the published 7.36 ms"),
+        ("loop_b_passthrough_p50_ms", "<=", 7.36, "loop B p50 (jitter buffers passthrough)"),
         ("loop_c_p50_ms", "<=", 5.12, "loop C p50 below the published 5.12 ms"),
-        ("operator_rate_hz", ">=", 999.0, "operator loop ≥ 999 Hz"),
+    ],
+    "operator": [
+        ("operator_rate_hz", ">=", 999.0, "operator loop ≥ 999 Hz (60 s, real remote)"),
         ("operator_period_p99_ms", "<=", 1.5, "operator period p99 ≤ 1.5 ms"),
         ("operator_period_p999_ms", "<=", 3.0, "operator period p99.9 ≤ 3 ms"),
+    ],
+    "rerun": [
+        ("period_p99_ratio_on_off", "<=", 1.10, "period p99 with logging within 10 % of without"),
+    ],
+    "transport": [
+        ("zenoh_over_udp_p50_ratio", "<=", 3.0, "Zenoh p50 ≤ 3 × raw UDP p50"),
+        ("zenoh_oneway_p99_us", "<=", 1500.0, "Zenoh p99 ≤ 1.5 ms"),
+        ("burst_p99_increase_us", "<=", 1000.0, "5 MB mesh raises kinematic p99 by ≤ 1 ms"),
+        ("burst_mesh_bytes_lost", "<=", 0.0, "no mesh byte lost"),
+        ("sample_bytes_1obj", "<=", 64.0, "1-object sample ≤ 64 B"),
     ],
 }
 
