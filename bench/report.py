@@ -49,6 +49,11 @@ TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
         ("operator_period_p99_ms", "<=", 1.5, "operator period p99 ≤ 1.5 ms"),
         ("operator_period_p999_ms", "<=", 3.0, "operator period p99.9 ≤ 3 ms"),
     ],
+    "monitor": [
+        ("monitor_contacts", "<=", 0.0, "no contact at any speed"),
+        ("monitor_min_distance_m", ">=", 0.005, "minimum distance ≥ the 5 mm hard stop"),
+        ("monitor_min_abs_det", ">=", 0.001, "|det J| never below the configured floor"),
+    ],
     "rerun": [
         ("period_p99_ratio_on_off", "<=", 1.10, "period p99 with logging within 10 % of without"),
     ],
@@ -104,6 +109,16 @@ def _row_checks(suite: str, rows: Sequence[Mapping[str, Any]]) -> list[str]:
         from bench.drawing import check_targets
 
         return [f"- {line}" for line in check_targets(rows)]
+    return []
+
+
+def _relational_checks(suite: str, metrics: Mapping[str, Any]) -> list[str]:
+    if suite == "monitor" and "slide_time_s" in metrics:
+        ok = (metrics["slide_time_s"] or math.inf) < (metrics.get("slide_time_baseline_s") or 0)
+        return [
+            f"- sliding 0.2 m along the wall: {_fmt(metrics['slide_time_s'])} s vs baseline "
+            f"{_fmt(metrics.get('slide_time_baseline_s'))} s → **{'met' if ok else 'MISSED'}**"
+        ]
     return []
 
 
@@ -263,8 +278,10 @@ def render(docs: Path, runs: Mapping[str, tuple[bool, float, str]] | None = None
             f"params: `{json.dumps(result.get('params', {}))}`"
         )
         lines.append("")
-        checks = _check(result.get("metrics", {}), suite) + _row_checks(
-            suite, result.get("rows", [])
+        checks = (
+            _check(result.get("metrics", {}), suite)
+            + _row_checks(suite, result.get("rows", []))
+            + _relational_checks(suite, result.get("metrics", {}))
         )
         if checks:
             lines += ["Targets:", "", *checks, ""]
