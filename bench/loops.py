@@ -16,10 +16,10 @@ daemon it happens in (exported in their ``--stats-json``):
   operator's jitter buffer releases into the model updater / twin arrives → twin updated. The total is
   taken on the operator clock alone (send and twin update both happen there); the two network
   hops are split with the operator's clock-probe offset estimate (remote − local).
-- **C** (object moves → robot controller sees it, remote only): true-motion time of the
-  observation the controller used → the controller tick using it
-  (``RemoteCore.loop_c_ns()``; includes the measurement delay, 0 here, and the wait for the
-  next 250 Hz controller tick).
+- **C** (object moves → robot controller sees it, remote only): every 1 ms step of a moving
+  object's true motion → the first controller tick acting on an observation that shows it
+  (``RemoteCore.loop_c_ns()``: the measurement delay, 0 here, plus the wait for the next
+  250 Hz controller tick).
 
 Rows: one per loop ``{"loop": "A"|"B"|"C", "latencies_ms": [...], "p50_ms", "p95_ms",
 "p99_ms", "count"}`` (at most 2000 values each, spread evenly over the run, for CDFs) and one

@@ -239,6 +239,7 @@ class RemoteCore:
         self._loop_c = np.zeros((cfg.loop_c_capacity, 2), dtype=np.int64)
         self._loop_c_n = 0
         self._loop_c_total = 0
+        self._loop_c_last_true: dict[int, int] = {}
         # loop B hops of the operator samples the controller applied (first use of each):
         # (operator send ns on the operator clock, arrival, jitter release, command), remote clock
         self._loop_b = np.zeros((LOOP_B_ROWS, 4), dtype=np.int64)
@@ -450,9 +451,16 @@ class RemoteCore:
                 real[oid] = Pose(obs.position_m, obs.orientation_xyzw)
         res = self.mapper.target(op.ee_position_m, q_in.as_quat(), twin, real)
         self.last_mismatch = res
+        # loop C: every 1 ms step of a moving object's true motion since the last
+        # controller use → this controller tick, the first to act on it (so the wait for
+        # the next controller tick counts, as well as the measurement delay)
         for oid in real:
             if self.scene.moving(oid):
-                self._record_loop_c(self._observed[oid].true_ns, now_ns)
+                true_ns = self._observed[oid].true_ns
+                last = self._loop_c_last_true.get(oid, true_ns - 1_000_000)
+                for m in range(max(last + 1_000_000, true_ns - 64_000_000), true_ns + 1, 1_000_000):
+                    self._record_loop_c(m, now_ns)
+                self._loop_c_last_true[oid] = true_ns
         target = np.asarray(res.position_m, dtype=float)
         quat = np.asarray(res.orientation_xyzw, dtype=float)
         # Cartesian rate limit (also the re-anchoring after a watchdog hold)

@@ -73,7 +73,8 @@ def test_drawing_on_moving_board_with_100ms_delay() -> None:
     st = core_on.stats()
     assert st["counters"]["malformed_dropped"] == 0
     assert st["loop_c_ms"]["count"] > 0
-    assert st["loop_c_ms"]["mean"] == pytest.approx(0.0, abs=1.0)  # no measurement delay
+    # no measurement delay: only the wait for the next 250 Hz controller tick (0 … 3 ms)
+    assert st["loop_c_ms"]["mean"] == pytest.approx(1.5, abs=0.3)
 
 
 def _operator_sample(
@@ -226,7 +227,8 @@ def test_60hz_controller_and_measurement_delay() -> None:
         core.tick(t)
     st = core.stats()
     assert st["controller_hz"] == pytest.approx(60.0, rel=0.01)
-    assert st["loop_c_ms"]["mean"] == pytest.approx(20.0, abs=1.0)
+    # 20 ms of measurement delay plus the wait for the next 60 Hz tick (0 … 16 ms)
+    assert st["loop_c_ms"]["mean"] == pytest.approx(20.0 + 7.8, abs=0.8)
     pos = np.array(core.robot.state().tool_position_m)
     assert np.linalg.norm(pos - [0.40, 0.03 * 599 / 600, 0.25]) < 2e-3
     core.close()
