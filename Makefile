@@ -30,5 +30,8 @@ unit: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/teleop-bench demo
 
+bench: $(STAMP)  # every benchmark suite; regenerates docs/RESULTS.md (about 10 minutes)
+	$(BIN)/teleop-bench report
+
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
