@@ -13,11 +13,13 @@ Set ``TELEOP_VIZ_SCREENSHOT=docs/rerun-view.png`` to keep the screenshot.
 from __future__ import annotations
 
 import base64
+import contextlib
 import io
 import json
 import math
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -137,6 +139,7 @@ class Chromium:
             pass_fds=(to_child_r, from_child_w),
             stdout=subprocess.DEVNULL,
             stderr=self.log,
+            start_new_session=True,  # chromium's renderer and GPU processes go with it
         )
         os.close(to_child_r)
         os.close(from_child_w)
@@ -165,7 +168,8 @@ class Chromium:
                 return reply["result"]
 
     def close(self) -> None:
-        self.proc.kill()
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
         self.proc.wait(10)
         os.close(self._to_child)
         os.close(self._from_child)
@@ -214,6 +218,9 @@ def test_web_viewer_shows_both_domains(tmp_path: Path) -> None:
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        # the `rerun` script runs the viewer binary as its child: give them a process group
+        # of their own so the whole group is stopped (the binary alone kept a core busy)
+        start_new_session=True,
     )
     browser: Chromium | None = None
     try:
@@ -255,5 +262,10 @@ def test_web_viewer_shows_both_domains(tmp_path: Path) -> None:
     finally:
         if browser is not None:
             browser.close()
-        server.terminate()
-        server.wait(10)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(server.pid, signal.SIGTERM)
+        try:
+            server.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(server.pid, signal.SIGKILL)
+            server.wait(10)
