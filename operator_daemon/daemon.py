@@ -8,19 +8,17 @@ Real-time set-up (``cfg.realtime``) is :mod:`shared.realtime`, shared with the r
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import logging
-import signal
 import time
 from pathlib import Path
-from typing import Any
 
 from operator_daemon.config import OperatorConfig
 from operator_daemon.core import OperatorCore
 from shared.errors import DeviceError
 from shared.loop import DeadlineLoop
 from shared.realtime import interpreter_tuning, jsonable, loop_thread_setup
+from shared.shell import run_loop
 from shared.viz import VizSink
 from shared.zenoh_transport import ZenohTransport
 
@@ -56,7 +54,7 @@ async def run(cfg: OperatorConfig, *, ready: asyncio.Event | None = None) -> Ope
         loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(cfg.realtime))
         core.period_stats = loop_.stats
         with interpreter_tuning(cfg.realtime):
-            await _run_loop(cfg, loop_, ready)
+            await run_loop("operator", cfg.session, loop_, duration_s=cfg.duration_s, ready=ready)
         viz.close()
         write_outputs(core, cfg)
         core.close()
@@ -69,32 +67,3 @@ async def run(cfg: OperatorConfig, *, ready: asyncio.Event | None = None) -> Ope
         if viz is not None:
             viz.close()
         transport.close()
-
-
-async def _run_loop(cfg: OperatorConfig, loop_: DeadlineLoop, ready: asyncio.Event | None) -> None:
-    """Wait for a signal, the duration or the loop thread's end without polling: a main
-    thread that woke every 100 ms would take the GIL from the 1 kHz thread each time (and,
-    when the OS preempts it while it holds the GIL, stall the loop for milliseconds)."""
-    stop = asyncio.Event()
-    aloop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            aloop.add_signal_handler(sig, stop.set)
-    thread = loop_.start("operator-1khz")
-    print(f"teleop-operator: running session {cfg.session!r}", flush=True)
-    if ready is not None:
-        ready.set()
-    stopped = asyncio.ensure_future(stop.wait())
-    ended = aloop.run_in_executor(None, thread.join)  # a blocked join holds no GIL
-    try:
-        waits: set[asyncio.Future[Any]] = {stopped, ended}
-        await asyncio.wait(waits, timeout=cfg.duration_s, return_when=asyncio.FIRST_COMPLETED)
-    finally:
-        loop_.stop()
-        stopped.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await stopped
-        await ended
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                aloop.remove_signal_handler(sig)

@@ -10,11 +10,8 @@ interval; opt-in CPU affinity / SCHED_FIFO for the loop thread), restored on ret
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import logging
-import signal
-from typing import Any
 
 from remote_daemon.config import RemoteConfig
 from remote_daemon.core import RemoteCore
@@ -22,6 +19,7 @@ from remote_daemon.scene import DEFAULT_SCENE, load_scene
 from shared.errors import DeviceError
 from shared.loop import DeadlineLoop
 from shared.realtime import interpreter_tuning, jsonable, loop_thread_setup
+from shared.shell import run_loop
 from shared.viz import VizSink
 from shared.zenoh_transport import ZenohTransport
 
@@ -50,7 +48,7 @@ async def run(cfg: RemoteConfig, *, ready: asyncio.Event | None = None) -> Remot
         loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(cfg.realtime))
         core.period_stats = loop_.stats
         with interpreter_tuning(cfg.realtime):
-            await _run_loop(cfg, loop_, ready)
+            await run_loop("remote", cfg.session, loop_, duration_s=cfg.duration_s, ready=ready)
         viz.close()
         write_outputs(core, cfg)
         core.close()
@@ -63,29 +61,3 @@ async def run(cfg: RemoteConfig, *, ready: asyncio.Event | None = None) -> Remot
         if viz is not None:
             viz.close()
         transport.close()
-
-
-async def _run_loop(cfg: RemoteConfig, loop_: DeadlineLoop, ready: asyncio.Event | None) -> None:
-    stop = asyncio.Event()
-    aloop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            aloop.add_signal_handler(sig, stop.set)
-    thread = loop_.start("remote-1khz")
-    print(f"teleop-remote: running session {cfg.session!r}", flush=True)
-    if ready is not None:
-        ready.set()
-    stopped = asyncio.ensure_future(stop.wait())
-    ended = aloop.run_in_executor(None, thread.join)
-    try:
-        waits: set[asyncio.Future[Any]] = {stopped, ended}
-        await asyncio.wait(waits, timeout=cfg.duration_s, return_when=asyncio.FIRST_COMPLETED)
-    finally:
-        loop_.stop()
-        stopped.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await stopped
-        await ended
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError):
-                aloop.remove_signal_handler(sig)
