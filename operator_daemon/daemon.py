@@ -15,12 +15,8 @@ from pathlib import Path
 
 from operator_daemon.config import OperatorConfig
 from operator_daemon.core import OperatorCore
-from shared.errors import DeviceError
-from shared.loop import DeadlineLoop
-from shared.realtime import interpreter_tuning, jsonable, loop_thread_setup
-from shared.shell import run_loop
-from shared.viz import VizSink
-from shared.zenoh_transport import ZenohTransport
+from shared.realtime import jsonable
+from shared.shell import serve
 
 log = logging.getLogger(__name__)
 
@@ -46,24 +42,14 @@ def _setup_logging() -> None:
 async def run(cfg: OperatorConfig, *, ready: asyncio.Event | None = None) -> OperatorCore:
     """Run until SIGINT/SIGTERM, ``cfg.duration_s``, or an error in the loop; returns the core."""
     _setup_logging()
-    transport = ZenohTransport(cfg.zenoh, direct_callbacks=cfg.realtime.direct_callbacks)
-    viz: VizSink | None = None
-    try:
-        viz = VizSink(cfg.viz, cfg.session, recording_name=f"teleop {cfg.session} (operator)")
-        core = OperatorCore(cfg, transport, perf_clock=time.monotonic_ns, viz=viz)
-        loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(cfg.realtime))
-        core.period_stats = loop_.stats
-        with interpreter_tuning(cfg.realtime):
-            await run_loop("operator", cfg.session, loop_, duration_s=cfg.duration_s, ready=ready)
-        viz.close()
-        write_outputs(core, cfg)
-        core.close()
-        if loop_.error is not None:
-            raise DeviceError(
-                f"the 1 kHz loop stopped: {type(loop_.error).__name__}: {loop_.error}"
-            )
-        return core
-    finally:
-        if viz is not None:
-            viz.close()
-        transport.close()
+    return await serve(
+        "operator",
+        cfg.session,
+        zenoh=cfg.zenoh,
+        realtime=cfg.realtime,
+        viz=cfg.viz,
+        duration_s=cfg.duration_s,
+        make_core=lambda t, v: OperatorCore(cfg, t, perf_clock=time.monotonic_ns, viz=v),
+        finish=lambda core: write_outputs(core, cfg),
+        ready=ready,
+    )

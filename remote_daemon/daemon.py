@@ -16,12 +16,8 @@ import logging
 from remote_daemon.config import RemoteConfig
 from remote_daemon.core import RemoteCore
 from remote_daemon.scene import DEFAULT_SCENE, load_scene
-from shared.errors import DeviceError
-from shared.loop import DeadlineLoop
-from shared.realtime import interpreter_tuning, jsonable, loop_thread_setup
-from shared.shell import run_loop
-from shared.viz import VizSink
-from shared.zenoh_transport import ZenohTransport
+from shared.realtime import jsonable
+from shared.shell import serve
 
 log = logging.getLogger(__name__)
 
@@ -40,24 +36,14 @@ async def run(cfg: RemoteConfig, *, ready: asyncio.Event | None = None) -> Remot
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="teleop-remote: %(message)s")
     scene = load_scene(cfg.scene_file or DEFAULT_SCENE)  # a bad scene fails before Zenoh opens
-    transport = ZenohTransport(cfg.zenoh, direct_callbacks=cfg.realtime.direct_callbacks)
-    viz: VizSink | None = None
-    try:
-        viz = VizSink(cfg.viz, cfg.session, recording_name=f"teleop {cfg.session} (remote)")
-        core = RemoteCore(cfg, transport, viz=viz, scene=scene)
-        loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(cfg.realtime))
-        core.period_stats = loop_.stats
-        with interpreter_tuning(cfg.realtime):
-            await run_loop("remote", cfg.session, loop_, duration_s=cfg.duration_s, ready=ready)
-        viz.close()
-        write_outputs(core, cfg)
-        core.close()
-        if loop_.error is not None:
-            raise DeviceError(
-                f"the 1 kHz loop stopped: {type(loop_.error).__name__}: {loop_.error}"
-            )
-        return core
-    finally:
-        if viz is not None:
-            viz.close()
-        transport.close()
+    return await serve(
+        "remote",
+        cfg.session,
+        zenoh=cfg.zenoh,
+        realtime=cfg.realtime,
+        viz=cfg.viz,
+        duration_s=cfg.duration_s,
+        make_core=lambda t, v: RemoteCore(cfg, t, viz=v, scene=scene),
+        finish=lambda core: write_outputs(core, cfg),
+        ready=ready,
+    )

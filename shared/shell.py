@@ -1,5 +1,6 @@
-"""What both daemon shells do around their core: run the 1 kHz loop thread until a signal,
-the duration or the loop's own end, without polling.
+"""What both daemon shells do around their core (:func:`serve`): open Zenoh and the Rerun
+sink, run the 1 kHz loop thread until a signal, the duration or the loop's own end, without
+polling (:func:`run_loop`), then write outputs and close everything.
 
 A main thread that woke every 100 ms would take the GIL from the 1 kHz thread each time (and,
 when the OS preempts it while it holds the GIL, stall the loop for milliseconds), so the wait
@@ -11,9 +12,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import signal
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol, TypeVar
 
-from shared.loop import DeadlineLoop
+from shared.config import ZenohConfig
+from shared.errors import DeviceError
+from shared.loop import DeadlineLoop, PeriodStats
+from shared.realtime import RealtimeConfig, interpreter_tuning, loop_thread_setup
+from shared.viz import VizConfig, VizSink
+from shared.zenoh_transport import ZenohTransport
 
 
 async def run_loop(
@@ -50,3 +57,55 @@ async def run_loop(
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 aloop.remove_signal_handler(sig)
+
+
+class Core(Protocol):
+    """What :func:`serve` needs of a daemon's core."""
+
+    period_stats: PeriodStats | None
+
+    def tick(self, now_ns: int) -> None: ...
+
+    def close(self) -> None: ...
+
+
+C = TypeVar("C", bound=Core)
+
+
+async def serve(
+    role: str,
+    session: str,
+    *,
+    zenoh: ZenohConfig,
+    realtime: RealtimeConfig,
+    viz: VizConfig,
+    duration_s: float | None,
+    make_core: Callable[[ZenohTransport, VizSink], C],
+    finish: Callable[[C], None],
+    ready: asyncio.Event | None = None,
+) -> C:
+    """A daemon's whole life: open the Zenoh transport and the Rerun sink, build the core,
+    run it on the 1 kHz deadline loop under the real-time set-up until a signal, the
+    duration or a loop error, then flush the sink, ``finish(core)`` (write outputs), close
+    everything. A loop error becomes a DeviceError after the outputs are written."""
+    transport = ZenohTransport(zenoh, direct_callbacks=realtime.direct_callbacks)
+    sink: VizSink | None = None
+    try:
+        sink = VizSink(viz, session, recording_name=f"teleop {session} ({role})")
+        core = make_core(transport, sink)
+        loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(realtime))
+        core.period_stats = loop_.stats
+        with interpreter_tuning(realtime):
+            await run_loop(role, session, loop_, duration_s=duration_s, ready=ready)
+        sink.close()
+        finish(core)
+        core.close()
+        if loop_.error is not None:
+            raise DeviceError(
+                f"the 1 kHz loop stopped: {type(loop_.error).__name__}: {loop_.error}"
+            )
+        return core
+    finally:
+        if sink is not None:
+            sink.close()
+        transport.close()
