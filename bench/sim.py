@@ -37,6 +37,7 @@ from remote_daemon.scene import (
     load_scene,
 )
 from shared.transport import MemoryNetwork
+from shared.viz import VizSink
 
 if TYPE_CHECKING:
     from bench.drawing import Condition
@@ -80,6 +81,8 @@ class SimSession:
     seed: int
     duration_s: float
     remote_offset_ns: int = 7_000_000_000
+    operator_viz: VizSink | None = None
+    remote_viz: VizSink | None = None
 
     def __post_init__(self) -> None:
         self.network = MemoryNetwork()
@@ -87,12 +90,23 @@ class SimSession:
         self.network.set_link("operator", "remote", link.a_to_b)
         self.network.set_link("remote", "operator", link.b_to_a)
         self.link = link
-        self.remote = RemoteCore(self.remote_config, self.network.node("remote"), scene=self.scene)
-        self.operator = OperatorCore(self.operator_config, self.network.node("operator"))
+        self.remote = RemoteCore(
+            self.remote_config, self.network.node("remote"), scene=self.scene, viz=self.remote_viz
+        )
+        self.operator = OperatorCore(
+            self.operator_config, self.network.node("operator"), viz=self.operator_viz
+        )
         self.now_ns = 0
 
     @classmethod
-    def for_drawing(cls, cond: Condition, profile: Profile) -> SimSession:
+    def for_drawing(
+        cls,
+        cond: Condition,
+        profile: Profile,
+        *,
+        operator_viz: VizSink | None = None,
+        remote_viz: VizSink | None = None,
+    ) -> SimSession:
         """The drawing experiment's set-up for one condition."""
         pattern_cfg = PatternConfig(side_m=cond.side_m, drawing_speed_m_s=cond.drawing_speed_m_s)
         if cond.path_csv is not None:
@@ -115,7 +129,16 @@ class SimSession:
         scene = scene_with_board_motion(load_scene(DEFAULT_SCENE), cond)
         # start-up (snapshot over the link), the script, then one network delay and a margin
         duration = cond.duration_s or (script_s + 1.0 + 3 * cond.network_delay_ms / 1e3 + 0.5)
-        return cls(op_cfg, remote_cfg, scene, profile, cond.seed, duration)
+        return cls(
+            op_cfg,
+            remote_cfg,
+            scene,
+            profile,
+            cond.seed,
+            duration,
+            operator_viz=operator_viz,
+            remote_viz=remote_viz,
+        )
 
     def step(self) -> None:
         t = self.now_ns

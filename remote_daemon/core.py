@@ -201,6 +201,7 @@ class RemoteCore:
         self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
         self.ink = InkRecorder()
         self.viz = viz if viz is not None and viz.enabled else None
+        self._viz_pen_down = False
         self.period_stats: PeriodStats | None = None  # set by the shell
         self.epoch = cfg.epoch if cfg.epoch is not None else secrets.randbits(62)
         # inboxes and publishers
@@ -518,6 +519,9 @@ class RemoteCore:
     def _ink(self, now_ns: int) -> None:
         contact = getattr(self.robot, "marker_contact", None)
         if contact is None or not contact.in_contact:
+            if self._viz_pen_down and self.viz is not None:
+                self.viz.pen_up(DOMAIN, now_ns, self.scene.board_id)
+            self._viz_pen_down = False
             return
         f = contact.force_n
         self.ink.add(
@@ -527,8 +531,9 @@ class RemoteCore:
             math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
         )
         self.counters["ink_points"] += 1
-        if self.viz is not None:
-            self.viz.ink(DOMAIN, contact.tip_world_m, now_ns, self.scene.board_id)
+        if self.viz is not None:  # ink lives in the board's frame, so it moves with the board
+            self.viz.ink(DOMAIN, contact.tip_board_m, now_ns, self.scene.board_id)
+            self._viz_pen_down = True
 
     def _publish(self, now_ns: int) -> None:
         st = self.robot.state()
@@ -608,6 +613,8 @@ class RemoteCore:
                 now_ns,
             )
         st = self.robot.state()
+        links = [tuple(self.arm.link_pose(st.q, j)[0]) for j in self.arm.moving_links]
+        viz.robot(DOMAIN, [(0.0, 0.0, 0.0), *links, tuple(st.tool_position_m)], now_ns)  # type: ignore[list-item]
         viz.point("remote/tool", st.tool_position_m, now_ns)
         viz.arrow("remote/force", st.tool_position_m, tuple(0.02 * f for f in st.force_n), now_ns)  # type: ignore[arg-type]
         viz.scalar("remote/force_n", math.sqrt(sum(f * f for f in st.force_n)), now_ns)

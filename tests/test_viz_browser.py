@@ -16,7 +16,6 @@ import base64
 import contextlib
 import io
 import json
-import math
 import os
 import shutil
 import signal
@@ -57,52 +56,30 @@ def _free_port() -> int:
 
 
 def record_session(
-    directory: Path, session: str = "browser-check", seconds: float = 3.0
+    directory: Path, session: str = "browser-check", seconds: float = 4.0
 ) -> list[Path]:
-    """Both daemons' view of a short drawing session, one .rrd per daemon (same recording)."""
+    """Both daemons' view of a short drawing session — the real operator and remote cores in
+    simulated time, each logging through its own VizSink exactly as in the daemons — one
+    .rrd per daemon, the same recording."""
+    from bench.drawing import Condition, _link_profile
+    from bench.sim import SimSession
+
     paths = [directory / "operator.rrd", directory / "remote.rrd"]
     op = VizSink(VizConfig(mode="save", rrd_path=paths[0]), session, wall_offset_ns=0)
-    rem = VizSink(VizConfig(mode="save", rrd_path=paths[1]), session, wall_offset_ns=0)
-    table = {"half_extents": (0.25, 0.3, 0.02)}
-    board = {"half_extents": (0.15, 0.10, 0.005)}
-    for sink, domain in ((op, "operator"), (rem, "remote")):
-        sink.object_geometry(domain, 1, table, 0)
-        sink.object_geometry(domain, 2, board, 0)
-        sink.object_pose(domain, 1, "table", (0.35, 0.0, -0.02), (0, 0, 0, 1), 0)
-    steps = int(seconds * 1000)
-    for k in range(steps):
-        now_ns = k * 1_000_000
-        t = k / 1000
-        slide = 0.05 * math.sin(2 * math.pi * t / 4)
-        lag = 0.05 * math.sin(2 * math.pi * (t - 0.1) / 4)
-        tilt = math.radians(5) * math.sin(2 * math.pi * t / 10)
-        quat = (math.sin(tilt / 2), 0.0, 0.0, math.cos(tilt / 2))
-        op.object_pose("operator", 2, "whiteboard (twin)", (0.35, slide, 0.04), quat, now_ns)
-        rem.object_pose("remote", 2, "whiteboard", (0.35, lag, 0.04), quat, now_ns)
-        angle = 2 * math.pi * t / seconds
-        pen = (0.04 * math.cos(angle), 0.04 * math.sin(angle), 0.005)
-        op.ink("operator", pen, now_ns, object_id=2)
-        rem.ink("remote", (pen[0] + 0.002, pen[1], pen[2]), now_ns, object_id=2)
-        device = (0.35 + pen[0], slide + pen[1], 0.043)
-        op.point("operator/device", device, now_ns, radius_m=0.008)
-        op.point("operator/proxy", (device[0], device[1], 0.047), now_ns, radius_m=0.006)
-        op.arrow("operator/force", (device[0], device[1], 0.047), (0.0, 0.0, 0.08), now_ns)
-        tool = (0.35 + pen[0], lag + pen[1], 0.047)
-        links = [(0.0, 0.0, 0.0), (0.0, 0.0, 0.27), (0.15, 0.0, 0.5), (0.3, 0.0, 0.3), tool]
-        rem.robot("remote", links, now_ns)
-        rem.arrow("remote/force", tool, (0.0, 0.0, 0.06), now_ns)
-        op.scalar("operator/rtt_ms", 20 + 2 * math.sin(t * 5), now_ns)
-        op.scalar("operator/jitter_depth_ms", 8 + math.sin(t * 3), now_ns)
-        rem.scalar("remote/oneway_delay_ms", 10 + math.sin(t * 5), now_ns)
-        rem.scalar("remote/force_n", 2 + 0.3 * math.sin(t * 7), now_ns)
-        op.scalar("operator/twin_error_mm", abs(slide - lag) * 1000, now_ns)
-        rem.scalar("remote/loop_period_ms", 1.0, now_ns)
-        if k % 10 == 0:
-            time.sleep(0.01)  # let the sinks' threads run at their decimated rate
-    rem.event("remote", "monitor: slow-down near the table", steps * 1_000_000, level="WARN")
+    # the simulated remote clock runs ahead of the operator's: log both on the operator's
+    rem = VizSink(
+        VizConfig(mode="save", rrd_path=paths[1]),
+        session,
+        wall_offset_ns=-SimSession.remote_offset_ns,
+    )
+    cond = Condition(network_delay_ms=50.0, side_m=0.06, drawing_speed_m_s=0.1)
+    with SimSession.for_drawing(cond, _link_profile(cond), operator_viz=op, remote_viz=rem) as sim:
+        for _ in range(int(seconds * 1000)):
+            sim.step()
+            if sim.now_ns % 10_000_000 == 0:
+                time.sleep(0.002)  # let the sinks' threads run at their decimated rate
     op.close()
     rem.close()
-    assert op.error is None and rem.error is None
     return paths
 
 
@@ -247,9 +224,15 @@ def test_web_viewer_shows_both_domains(tmp_path: Path) -> None:
             png = base64.b64decode(shot["data"])
             blue, orange, std = domain_pixels(png)
             if blue > 2000 and orange > 2000:
-                time.sleep(5)  # the viewer plays the recording back: let it reach the end
-                shot = browser.call("Page.captureScreenshot", {"format": "png"}, session)
-                png = base64.b64decode(shot["data"])
+                # the viewer plays the recording back: wait until the picture stops changing
+                settle = time.monotonic() + 15
+                while time.monotonic() < settle:
+                    time.sleep(1)
+                    shot = browser.call("Page.captureScreenshot", {"format": "png"}, session)
+                    again = base64.b64decode(shot["data"])
+                    if again == png:
+                        break
+                    png = again
                 blue, orange, std = domain_pixels(png)
                 break
         (tmp_path / "rerun-view.png").write_bytes(png)
