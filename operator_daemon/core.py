@@ -74,6 +74,7 @@ from shared.wire.kinematic import (
     ObjectState,
     OperatorSample,
     RemoteSample,
+    accept_for_session,
     decode_remote,
     encode_operator,
     next_seq,
@@ -752,13 +753,8 @@ class OperatorCore:
     def _drain_kinematics(self, now_ns: int) -> None:
         c = self.counters
         for rec in self._kin.drain():
-            try:
-                s = decode_remote(rec.payload)
-            except WireError:
-                c["malformed_dropped"] += 1
-                continue
-            if s.session_tag != self.tag:
-                c["foreign_dropped"] += 1
+            s = accept_for_session(rec.payload, decode_remote, self.tag, c)
+            if s is None:
                 continue
             c["remote_samples"] += 1
             self._last_remote_ns = rec.arrival_ns

@@ -63,6 +63,7 @@ from shared.wire.kinematic import (
     ObjectState,
     OperatorSample,
     RemoteSample,
+    accept_for_session,
     decode_operator,
     encode_remote,
     kin_version,
@@ -364,13 +365,8 @@ class RemoteCore:
     def _drain_kinematics(self, now_ns: int) -> None:
         c = self.counters
         for rec in self._kin.drain():
-            try:
-                s = decode_operator(rec.payload)
-            except WireError:
-                c["malformed_dropped"] += 1
-                continue
-            if s.session_tag != self.tag:
-                c["foreign_dropped"] += 1
+            s = accept_for_session(rec.payload, decode_operator, self.tag, c)
+            if s is None:
                 continue
             c["operator_samples"] += 1
             arrival = rec.arrival_ns + self._shift_ns

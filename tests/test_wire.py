@@ -1106,3 +1106,24 @@ def test_deterministic_fuzz_of_structured_messages() -> None:
         except WireError:
             rejected += 1
     assert rejected > 0
+
+
+def test_accept_for_session_counts_malformed_and_foreign_and_passes_the_rest() -> None:
+    from shared.wire import accept_for_session
+
+    good = OperatorSample(
+        session_tag=7,
+        seq=1,
+        send_ns=1,
+        ee_position_m=(0.1, 0.0, 0.2),
+        ee_orientation_xyzw=(0.0, 0.0, 0.0, 1.0),
+        ee_velocity_m_s=(0.0, 0.0, 0.0),
+        predicted_force_n=(0.0, 0.0, 0.0),
+    )
+    counters = {"malformed_dropped": 0, "foreign_dropped": 0}
+    assert accept_for_session(encode(good), decode_operator, 7, counters) == decode_operator(
+        encode(good)
+    )
+    assert accept_for_session(b"\x00garbage", decode_operator, 7, counters) is None
+    assert accept_for_session(encode(good), decode_operator, 8, counters) is None
+    assert counters == {"malformed_dropped": 1, "foreign_dropped": 1}

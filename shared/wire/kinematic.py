@@ -86,7 +86,9 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass, fields
+from typing import TypeVar
 
 from shared.errors import WireError
 
@@ -778,3 +780,26 @@ def decode_kinematic(data: BytesLike) -> KinematicSample:
     if kind == KIND_REMOTE:
         return _decode_remote(data, flags, n)
     raise WireError(f"kinematic kind {kind}: unknown")
+
+
+K = TypeVar("K", OperatorSample, RemoteSample)
+
+
+def accept_for_session(
+    data: BytesLike,
+    decode: Callable[[BytesLike], K],
+    session_tag: int,
+    counters: MutableMapping[str, int],
+) -> K | None:
+    """The receivers' one policy for a kinematic payload: decode it, or count it in
+    ``counters["malformed_dropped"]`` and drop it; a sample of another session is counted in
+    ``counters["foreign_dropped"]`` and dropped. Returns the sample to use, or None."""
+    try:
+        sample = decode(data)
+    except WireError:
+        counters["malformed_dropped"] += 1
+        return None
+    if sample.session_tag != session_tag:
+        counters["foreign_dropped"] += 1
+        return None
+    return sample
