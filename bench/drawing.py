@@ -37,7 +37,6 @@ from bench.results import make_result, print_metrics, write_json
 from bench.scoring import score_drawing
 from shared.errors import ConfigError
 
-SIM_REMOTE_OFFSET_NS = 7_000_000_000  # the remote's clock runs 7 s ahead: offsets must not matter
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,10 +112,6 @@ def pattern_polyline(cond: Condition) -> np.ndarray:
         rows.extend(stroke)
         rows.append((np.nan, np.nan))
     return np.asarray(rows, dtype=float)
-
-
-def _with_breaks(points: np.ndarray) -> np.ndarray:
-    return points[np.isfinite(points).all(axis=1)] if len(points) else points
 
 
 def run_sim(cond: Condition) -> dict[str, Any]:
