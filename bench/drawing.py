@@ -38,7 +38,6 @@ from bench.scoring import score_drawing
 from shared.errors import ConfigError
 
 
-
 @dataclass(frozen=True, slots=True)
 class BoardMotion:
     """How the real board moves (overrides of the scene's motion law)."""
