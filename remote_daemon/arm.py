@@ -28,6 +28,7 @@ frame (pybullet 3.2.7, despite its documentation saying "around its center of ma
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ import trimesh
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from shared import quat as qt
 from shared.errors import ConfigError, SceneError
 
 DEFAULT_URDF = "xarm/xarm6_robot.urdf"
@@ -102,6 +104,7 @@ class ArmKinematics:
         ik_damping: float = 0.05,
         ik_iterations: int = 60,
         ik_tolerance_m: float = 1e-5,
+        ik_local_radius_m: float = 0.02,
     ) -> None:
         self._cid = p.connect(p.DIRECT)
         try:
@@ -123,7 +126,8 @@ class ArmKinematics:
         self.ik_damping = float(ik_damping)
         self.ik_iterations = int(ik_iterations)
         self.ik_tolerance_m = float(ik_tolerance_m)
-        self._q_set: Vec | None = None
+        self.ik_local_radius_m = float(ik_local_radius_m)
+        self._q_set: tuple[float, ...] | None = None
 
     # ---------------------------------------------------------------- setup
 
@@ -169,6 +173,8 @@ class ArmKinematics:
         else:
             offset = _as_vec(tool_offset_m, 3, "tool_offset_m")
         self.tool_offset_m: Vec = offset
+        self._tool_offset = (float(offset[0]), float(offset[1]), float(offset[2]))
+        self._zeros = [0.0] * self.n_dof
         self.tool_radius_m = float(tool_radius_m)
 
         # inertial frame of every link in its URDF frame (for COM <-> link frame conversion)
@@ -254,10 +260,12 @@ class ArmKinematics:
 
     def _set(self, q: ArrayLike) -> Vec:
         qv = _as_vec(q, self.n_dof, "q")
-        if self._q_set is None or not np.array_equal(qv, self._q_set):
-            for j, val in zip(self.joint_indices, qv, strict=True):
-                p.resetJointState(self._body, j, float(val), physicsClientId=self._cid)
-            self._q_set = qv.copy()
+        key = tuple(qv.tolist())
+        if key != self._q_set:
+            body, cid = self._body, self._cid
+            for j, val in zip(self.joint_indices, key, strict=True):
+                p.resetJointState(body, j, val, physicsClientId=cid)
+            self._q_set = key
         return qv
 
     def _com_pose(self, link: int) -> tuple[Vec, Vec]:
@@ -279,24 +287,30 @@ class ArmKinematics:
         """World pose of the tool point at ``q``: position (3,), quaternion xyzw (4,).
 
         The tool frame has the tool link's orientation."""
-        pos, quat = self.link_pose(q, self.tool_link)
-        return pos + Rotation.from_quat(quat).apply(self.tool_offset_m), quat
+        self._set(q)
+        st = p.getLinkState(
+            self._body, self.tool_link, computeForwardKinematics=True, physicsClientId=self._cid
+        )
+        lpos, lquat = st[4], st[5]
+        off = qt.rotate(lquat, self._tool_offset)
+        pos = np.array((lpos[0] + off[0], lpos[1] + off[1], lpos[2] + off[2]))
+        return pos, np.array(lquat)
 
     # ---------------------------------------------------------------- Jacobians
 
     def _jac_local(self, q: Vec, link: int, local_link: Vec) -> NDArray[np.float64]:
         """Jacobian of a point given in ``link``'s URDF frame."""
-        zeros = [0.0] * self.n_dof
+        zeros = self._zeros
         lin, ang = p.calculateJacobian(
             self._body,
             link,
             [float(x) for x in local_link],
-            [float(x) for x in q],
+            q.tolist(),
             zeros,
             zeros,
             physicsClientId=self._cid,
         )
-        return np.vstack([np.asarray(lin), np.asarray(ang)])
+        return np.array((*lin, *ang))
 
     def jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
         """6×n geometric Jacobian of the tool point at ``q`` (rows: v_xyz, ω_xyz)."""
@@ -318,9 +332,12 @@ class ArmKinematics:
         st = p.getLinkState(
             self._body, link, computeForwardKinematics=True, physicsClientId=self._cid
         )
-        lpos, lquat = np.array(st[4]), np.array(st[5])
-        local = Rotation.from_quat(lquat).inv().apply(np.asarray(point_world, dtype=float) - lpos)
-        return self._jac_local(qv, link, local)
+        lpos, lquat = st[4], st[5]
+        pw = _as_vec(point_world, 3, "point_world")
+        local = qt.inv_rotate(
+            lquat, (float(pw[0]) - lpos[0], float(pw[1]) - lpos[1], float(pw[2]) - lpos[2])
+        )
+        return self._jac_local(qv, link, np.asarray(local))
 
     def manipulability(self, q: ArrayLike) -> float:
         """Yoshikawa manipulability √det(J·Jᵀ) of the tool Jacobian."""
@@ -345,75 +362,71 @@ class ArmKinematics:
         """Joint vector placing the tool point at ``target_pos`` (and orientation
         ``target_quat`` if given), near ``q_seed`` (default: the middle of the limits).
 
-        PyBullet's damped IK on the tool link gives a first guess; damped-least-squares
-        iterations on the exact tool point refine it. Whichever of the seed and the guess is
-        closer starts the refinement, so small target steps never jump to another branch.
-        The result is clipped to the joint limits; an unreachable target returns the best
-        effort (check with :meth:`fk`)."""
+        A seed already within ``ik_local_radius_m`` (and 0.2 rad) of the target is refined
+        directly (the controller's case: a 250 Hz target moves millimetres per tick, so one
+        or two iterations converge and no guess is needed). Otherwise PyBullet's damped IK on
+        the tool link gives a first guess, and whichever of the seed and the guess is closer
+        starts the damped-least-squares refinement on the exact tool point, so small target
+        steps never jump to another branch. The result is clipped to the joint limits; an
+        unreachable target returns the best effort (check with :meth:`fk`)."""
         tpos = _as_vec(target_pos, 3, "target_pos")
         tquat = None if target_quat is None else _as_vec(target_quat, 4, "target_quat")
         seed = (self.lower + self.upper) / 2.0 if q_seed is None else self.clip(q_seed)
-        self._set(seed)
-        if tquat is None:
-            _, cur_quat = self.fk(seed)
-            link_target = tpos - Rotation.from_quat(cur_quat).apply(self.tool_offset_m)
-            guess = p.calculateInverseKinematics(
-                self._body,
-                self.tool_link,
-                [float(x) for x in link_target],
-                lowerLimits=list(self.lower),
-                upperLimits=list(self.upper),
-                jointRanges=list(self.upper - self.lower),
-                restPoses=list(seed),
-                jointDamping=[self.ik_damping] * self.n_dof,
-                currentPositions=list(seed),
-                maxNumIterations=50,
-                physicsClientId=self._cid,
-            )
-        else:
-            link_target = tpos - Rotation.from_quat(tquat).apply(self.tool_offset_m)
-            guess = p.calculateInverseKinematics(
-                self._body,
-                self.tool_link,
-                [float(x) for x in link_target],
-                [float(x) for x in tquat],
-                lowerLimits=list(self.lower),
-                upperLimits=list(self.upper),
-                jointRanges=list(self.upper - self.lower),
-                restPoses=list(seed),
-                jointDamping=[self.ik_damping] * self.n_dof,
-                currentPositions=list(seed),
-                maxNumIterations=50,
-                physicsClientId=self._cid,
-            )
-        q_guess = self.clip(np.asarray(guess[: self.n_dof], dtype=float))
+        err = self._error_vec(seed, tpos, tquat)
         q = seed
-        if self._pose_error(q_guess, tpos, tquat) < self._pose_error(seed, tpos, tquat):
-            q = q_guess
+        if _err_norm(err, 0) > self.ik_local_radius_m or _err_norm(err, 3) > 0.2:
+            q_guess = self._pybullet_guess(seed, tpos, tquat)
+            err_guess = self._error_vec(q_guess, tpos, tquat)
+            if _pose_score(err_guess) < _pose_score(err):
+                q, err = q_guess, err_guess
         lam2 = self.ik_damping**2
+        rows = 6 if tquat is not None else 3
+        damping = lam2 * np.eye(rows)
         for _ in range(self.ik_iterations):
-            err = self._error_vec(q, tpos, tquat)
-            if np.linalg.norm(err[:3]) < self.ik_tolerance_m and (
-                tquat is None or np.linalg.norm(err[3:]) < 1e-4
+            if _err_norm(err, 0) < self.ik_tolerance_m and (
+                tquat is None or _err_norm(err, 3) < 1e-4
             ):
                 break
-            jac = self.jacobian(q)
-            if tquat is None:
-                jac, err = jac[:3], err[:3]
-            dq = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(jac.shape[0]), err)
+            jac = self.jacobian(q)[:rows]
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + damping, err[:rows])
             q = self.clip(q + dq)
+            err = self._error_vec(q, tpos, tquat)
         return q
 
-    def _error_vec(self, q: Vec, tpos: Vec, tquat: Vec | None) -> Vec:
-        pos, quat = self.fk(q)
-        rot_err = np.zeros(3)
-        if tquat is not None:
-            rot_err = (Rotation.from_quat(tquat) * Rotation.from_quat(quat).inv()).as_rotvec()
-        return np.concatenate([tpos - pos, rot_err])
+    def _pybullet_guess(self, seed: Vec, tpos: Vec, tquat: Vec | None) -> Vec:
+        """PyBullet's damped IK of the tool link for the tool-point target (a first guess)."""
+        self._set(seed)
+        extra: list[list[float]] = []
+        if tquat is None:
+            _, cur_quat = self.fk(seed)
+            off = qt.rotate(cur_quat, self._tool_offset)
+        else:
+            off = qt.rotate(tquat, self._tool_offset)
+            extra = [tquat.tolist()]
+        link_target = [float(tpos[i]) - off[i] for i in range(3)]
+        guess = p.calculateInverseKinematics(
+            self._body,
+            self.tool_link,
+            link_target,
+            *extra,
+            lowerLimits=list(self.lower),
+            upperLimits=list(self.upper),
+            jointRanges=list(self.upper - self.lower),
+            restPoses=list(seed),
+            jointDamping=[self.ik_damping] * self.n_dof,
+            currentPositions=list(seed),
+            maxNumIterations=50,
+            physicsClientId=self._cid,
+        )
+        return self.clip(np.asarray(guess[: self.n_dof], dtype=float))
 
-    def _pose_error(self, q: Vec, tpos: Vec, tquat: Vec | None) -> float:
-        err = self._error_vec(q, tpos, tquat)
-        return float(np.linalg.norm(err[:3]) + 0.1 * np.linalg.norm(err[3:]))
+    def _error_vec(self, q: Vec, tpos: Vec, tquat: Vec | None) -> Vec:
+        """(position error, rotation-vector error) of the tool at ``q`` toward the target."""
+        pos, quat = self.fk(q)
+        rx = ry = rz = 0.0
+        if tquat is not None:
+            rx, ry, rz = qt.relative_rotvec(tquat, quat)
+        return np.array((tpos[0] - pos[0], tpos[1] - pos[1], tpos[2] - pos[2], rx, ry, rz))
 
     # ---------------------------------------------------------------- collision
 
@@ -428,12 +441,23 @@ class ArmKinematics:
             carrier = self.tool_link if link == self.n_links else link
             if carrier not in poses:
                 cpos, cquat = self._com_pose(carrier)
-                poses[carrier] = (cpos, Rotation.from_quat(cquat).as_matrix())
+                poses[carrier] = (cpos, qt.matrix(cquat))
             cpos, crot = poses[carrier]
             wpos = cpos + crot @ shape.local_pos
             obj.setTransform(fcl.Transform(crot @ shape.local_rot, wpos))
             out.append(CollisionBody(name, link, obj, wpos, shape.radius_m))
         return out
+
+
+def _err_norm(err: Vec, start: int) -> float:
+    """The norm of ``err[start:start + 3]`` (plain floats: cheaper than numpy on 3-vectors)."""
+    a, b, c = float(err[start]), float(err[start + 1]), float(err[start + 2])
+    return math.sqrt(a * a + b * b + c * c)
+
+
+def _pose_score(err: Vec) -> float:
+    """How far a pose is from its target: metres plus 0.1 m per radian."""
+    return _err_norm(err, 0) + 0.1 * _err_norm(err, 3)
 
 
 def _rotation_z_to(axis: Vec) -> NDArray[np.float64]:

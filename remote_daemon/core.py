@@ -42,7 +42,6 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
@@ -52,6 +51,7 @@ from remote_daemon.monitor import MonitorResult, Obstacle, StateMonitor, StatusC
 from remote_daemon.observer import Observation, Observer
 from remote_daemon.robot import RobotDriver, SimRobot
 from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
+from shared import quat as qt
 from shared.errors import TransportError, WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, session_tag
@@ -116,7 +116,7 @@ class _SceneWorld:
         if bid is None or self._half is None:
             return None
         pos, quat = self.scene.pose_at(bid, now_ns)
-        return np.asarray(pos), Rotation.from_quat(quat).as_matrix(), self._half
+        return np.asarray(pos), qt.matrix(quat), self._half
 
 
 def collision_shape(geometry: Any) -> CollisionShape | None:
@@ -434,19 +434,15 @@ class RemoteCore:
             return
         cfg = self.config
         # operator orientation → tool orientation
-        tool_q = Rotation.from_quat(cfg.tool_orientation_xyzw)
-        q_in = (
-            (Rotation.from_quat(op.ee_orientation_xyzw) * tool_q)
-            if cfg.follow_orientation
-            else tool_q
-        )
+        tool_q = cfg.tool_orientation_xyzw
+        q_in = qt.mul(op.ee_orientation_xyzw, tool_q) if cfg.follow_orientation else tool_q
         twin = {o.object_id: Pose(o.position_m, o.orientation_xyzw) for o in op.objects}
         real: dict[int, Pose] = {}
         for oid in twin:
             obs = self._observed.get(oid)
             if obs is not None:
                 real[oid] = Pose(obs.position_m, obs.orientation_xyzw)
-        res = self.mapper.target(op.ee_position_m, q_in.as_quat(), twin, real)
+        res = self.mapper.target(op.ee_position_m, q_in, twin, real)
         self.last_mismatch = res
         # loop C: every 1 ms step of a moving object's true motion since the last
         # controller use → this controller tick, the first to act on it (so the wait for
@@ -467,16 +463,16 @@ class RemoteCore:
             self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
         step = target - self._cmd_pos
         max_step = cfg.max_speed_m_s * dt_s
-        n = float(np.linalg.norm(step))
+        n = math.sqrt(float(step[0]) ** 2 + float(step[1]) ** 2 + float(step[2]) ** 2)
         if n > max_step:
             step *= max_step / n
         cmd = self._cmd_pos + step
         # state monitor on the commanded twist (the command's own rate over this period)
         if cfg.monitor.enabled:
             prev_pos = self._cmd_pos
-            prev_r = Rotation.from_quat(self._cmd_quat if self._cmd_quat is not None else quat)
+            prev_q = self._cmd_quat if self._cmd_quat is not None else quat
             lin = (cmd - prev_pos) / dt_s
-            ang = (Rotation.from_quat(quat) * prev_r.inv()).as_rotvec() / dt_s
+            ang = np.asarray(qt.relative_rotvec(quat, prev_q)) / dt_s
             mres = self.monitor.update(st.q, np.concatenate([lin, ang]), dt_s)
             self._last_monitor = mres
             acted = [code for code in mres.codes if code is not StatusCode.NO_WARNING]
@@ -488,7 +484,7 @@ class RemoteCore:
             self.intervening = intervening
             if intervening:
                 cmd = prev_pos + mres.twist[:3] * dt_s
-                quat = (Rotation.from_rotvec(mres.twist[3:] * dt_s) * prev_r).as_quat()
+                quat = np.array(qt.mul(qt.from_rotvec(mres.twist[3:] * dt_s), prev_q))
         self.max_command_step_m = max(
             self.max_command_step_m, float(np.linalg.norm(cmd - self._cmd_pos))
         )

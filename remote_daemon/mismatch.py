@@ -58,6 +58,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
 from scipy.spatial.transform import Rotation
 
+from shared import quat as qt
 from shared.config import Frozen
 
 Vec = NDArray[np.float64]
@@ -139,7 +140,7 @@ class Pose:
     orientation_xyzw: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
 
     def rotation(self) -> NDArray[np.float64]:
-        return Rotation.from_quat(self.orientation_xyzw).as_matrix()
+        return qt.matrix(self.orientation_xyzw)
 
     @staticmethod
     def of(position: ArrayLike, quat: ArrayLike = (0.0, 0.0, 0.0, 1.0)) -> Pose:
@@ -406,16 +407,17 @@ class MismatchMapper:
         n = len(ids)
         t_pos = np.array([twin[i].position_m for i in ids], dtype=float)
         r_pos = np.array([real[i].position_m for i in ids], dtype=float)
-        t_rot = Rotation.from_quat(np.array([twin[i].orientation_xyzw for i in ids], dtype=float))
-        r_rot = Rotation.from_quat(np.array([real[i].orientation_xyzw for i in ids], dtype=float))
-        rel = r_rot * t_rot.inv()  # R_i R̂_iᵀ
-        t_mats = t_rot.as_matrix().reshape(n, 3, 3)
+        t_q = [twin[i].orientation_xyzw for i in ids]
+        r_q = [real[i].orientation_xyzw for i in ids]
+        rel_q = [qt.mul(r, qt.conj(t)) for r, t in zip(r_q, t_q, strict=True)]  # R_i R̂_iᵀ
+        t_mats = np.array([qt.matrix(q) for q in t_q])
+        rel_mats = np.array([qt.matrix(q) for q in rel_q])
         half = np.array([self._shapes[i].half_extents_m for i in ids])
         local_c = np.array([self._shapes[i].center_m for i in ids])
         radius = np.array([self._shapes[i].radius_m for i in ids])
         centers = t_pos + np.einsum("nij,nj->ni", t_mats, local_c)
         lower = _aabb_lower_bounds(pe, centers, t_mats, half)
-        angle = rel.magnitude()
+        angle = np.array([qt.angle_between(r, t) for r, t in zip(r_q, t_q, strict=True)])
         mismatch_bound = 2.0 * np.sin(np.minimum(angle, np.pi) / 2.0) * radius + np.linalg.norm(
             r_pos - t_pos, axis=1
         )
@@ -432,7 +434,7 @@ class MismatchMapper:
                 queries += 1
             else:
                 dist[k], twin_pt[k] = lower[k], pe  # no shift: f = 1 guaranteed
-        real_pt = rel.apply(twin_pt - t_pos) + r_pos
+        real_pt = np.einsum("nij,nj->ni", rel_mats, twin_pt - t_pos) + r_pos
         delta = real_pt - twin_pt
         mismatch = np.linalg.norm(delta, axis=1)
 
@@ -454,8 +456,9 @@ class MismatchMapper:
         position = pe + shift
 
         if self.config.orientation:
-            rotvec = (gain[:, None] * rel.as_rotvec()).sum(axis=0)
-            orientation = (Rotation.from_rotvec(rotvec) * Rotation.from_quat(qe)).as_quat()
+            rotvecs = np.array([qt.to_rotvec(q) for q in rel_q])
+            rotvec = (gain[:, None] * rotvecs).sum(axis=0)
+            orientation = np.array(qt.mul(qt.from_rotvec(rotvec), qe))
         else:
             orientation = qe.copy()
 

@@ -34,9 +34,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
-from scipy.spatial.transform import Rotation
 
 from remote_daemon.arm import DEFAULT_URDF, ArmKinematics
+from shared import quat as qt
 from shared.config import Frozen
 from shared.errors import DeviceError
 
@@ -229,6 +229,7 @@ class SimRobot(RobotDriver):
         self._hold_pose: tuple[Vec, Vec] | None = None
         self._closed = False
         self._now_ns = 0
+        self._jac_lin: Vec | None = None
         self._state = self._measure(0)
         self.ticks = 0
         self.commanded_speed_m_s = 0.0  # Cartesian speed of the command the servo acts on
@@ -321,11 +322,15 @@ class SimRobot(RobotDriver):
         aim_pos, aim_quat = pos, quat
         if self.config.feed_forward and prev is not None and not self._holding:
             aim_pos = pos + (pos - prev[0])
-            rel = Rotation.from_quat(quat) * Rotation.from_quat(prev[1]).inv()
-            aim_quat = (rel * Rotation.from_quat(quat)).as_quat()
+            rel = qt.mul(quat, qt.conj(prev[1]))
+            aim_quat = np.array(qt.mul(rel, quat))
         self._target_prev = (pos.copy(), quat.copy())
         q_des = self.arm.ik(aim_pos, aim_quat, self._q)
         self._qd = self._limit(q_des, self._q, self._qd, dt)
+        # the tool's linear Jacobian at this tick's joints: between controller ticks the
+        # joints move at the constant rate chosen here, so J(q_tick)·q̇ is the tool velocity
+        # to first order (one Jacobian per controller tick instead of one per 1 ms state)
+        self._jac_lin = self.arm.jacobian(self._q)[:3]
         self.max_joint_step_rad = max(self.max_joint_step_rad, float(np.abs(self._qd).max() * dt))
 
     def _limit(self, q_des: Vec, q: Vec, qd_prev: Vec, dt: float) -> Vec:
@@ -351,10 +356,10 @@ class SimRobot(RobotDriver):
 
     def _measure(self, now_ns: int) -> RobotState:
         pos, quat = self.arm.fk(self._q)
-        rot = Rotation.from_quat(quat)
-        axis = rot.apply([0.0, 0.0, 1.0])  # flange → tip (the tool link's +z)
-        jac = self.arm.jacobian(self._q)
-        vel = jac[:3] @ self._qd
+        axis = np.array(qt.rotate(quat, (0.0, 0.0, 1.0)))  # flange → tip (the tool link's +z)
+        if self._jac_lin is None:
+            self._jac_lin = self.arm.jacobian(self._q)[:3]
+        vel = self._jac_lin @ self._qd
         board = self.world.board_surface(now_ns) if self.world is not None else None
         c = self.marker.contact(pos, axis, board)
         self._contact = c

@@ -14,17 +14,20 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 Quat = tuple[float, float, float, float]
 Vec3 = tuple[float, float, float]
+#: what the functions take: a tuple, list or 1-D numpy array of floats
+Floats = Sequence[float] | NDArray[Any]
 
 IDENTITY: Quat = (0.0, 0.0, 0.0, 1.0)
 
 
-def mul(a: Sequence[float], b: Sequence[float]) -> Quat:
+def mul(a: Floats, b: Floats) -> Quat:
     """The product a·b (apply b first, then a), as scipy's ``Rotation(a) * Rotation(b)``."""
     ax, ay, az, aw = float(a[0]), float(a[1]), float(a[2]), float(a[3])
     bx, by, bz, bw = float(b[0]), float(b[1]), float(b[2]), float(b[3])
@@ -36,12 +39,12 @@ def mul(a: Sequence[float], b: Sequence[float]) -> Quat:
     )
 
 
-def conj(q: Sequence[float]) -> Quat:
+def conj(q: Floats) -> Quat:
     """The conjugate: the inverse of a unit quaternion."""
     return (-float(q[0]), -float(q[1]), -float(q[2]), float(q[3]))
 
 
-def normalize(q: Sequence[float]) -> Quat:
+def normalize(q: Floats) -> Quat:
     """``q`` scaled to unit length; raises ValueError for a zero or non-finite quaternion."""
     x, y, z, w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
     n = math.sqrt(x * x + y * y + z * z + w * w)
@@ -50,7 +53,7 @@ def normalize(q: Sequence[float]) -> Quat:
     return (x / n, y / n, z / n, w / n)
 
 
-def rotate(q: Sequence[float], v: Sequence[float]) -> Vec3:
+def rotate(q: Floats, v: Floats) -> Vec3:
     """``v`` rotated by the unit quaternion ``q`` (scipy's ``Rotation(q).apply(v)``)."""
     x, y, z, w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
     vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
@@ -65,12 +68,12 @@ def rotate(q: Sequence[float], v: Sequence[float]) -> Vec3:
     )
 
 
-def inv_rotate(q: Sequence[float], v: Sequence[float]) -> Vec3:
+def inv_rotate(q: Floats, v: Floats) -> Vec3:
     """``v`` rotated by the inverse of the unit quaternion ``q``."""
     return rotate(conj(q), v)
 
 
-def matrix(q: Sequence[float]) -> NDArray[np.float64]:
+def matrix(q: Floats) -> NDArray[np.float64]:
     """The 3×3 rotation matrix of the unit quaternion ``q``."""
     x, y, z, w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
     xx, yy, zz = x * x, y * y, z * z
@@ -85,7 +88,7 @@ def matrix(q: Sequence[float]) -> NDArray[np.float64]:
     )
 
 
-def to_rotvec(q: Sequence[float]) -> Vec3:
+def to_rotvec(q: Floats) -> Vec3:
     """The rotation vector (axis · angle, angle in [0, π]) of the unit quaternion ``q``."""
     x, y, z, w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
     if w < 0.0:  # the same rotation, the shorter way round
@@ -97,7 +100,7 @@ def to_rotvec(q: Sequence[float]) -> Vec3:
     return (x * k, y * k, z * k)
 
 
-def from_rotvec(r: Sequence[float]) -> Quat:
+def from_rotvec(r: Floats) -> Quat:
     """The unit quaternion of the rotation vector ``r`` (axis · angle)."""
     rx, ry, rz = float(r[0]), float(r[1]), float(r[2])
     angle = math.sqrt(rx * rx + ry * ry + rz * rz)
@@ -107,12 +110,12 @@ def from_rotvec(r: Sequence[float]) -> Quat:
     return (rx * k, ry * k, rz * k, math.cos(half))
 
 
-def relative_rotvec(target: Sequence[float], current: Sequence[float]) -> Vec3:
+def relative_rotvec(target: Floats, current: Floats) -> Vec3:
     """The rotation vector taking ``current`` to ``target``: to_rotvec(target · current⁻¹)."""
     return to_rotvec(mul(target, conj(current)))
 
 
-def angle_between(a: Sequence[float], b: Sequence[float]) -> float:
+def angle_between(a: Floats, b: Floats) -> float:
     """The angle (rad, in [0, π]) of the rotation between two unit quaternions."""
     d = abs(
         float(a[0]) * float(b[0])
