@@ -325,7 +325,10 @@ class SimRobot(RobotDriver):
             rel = qt.mul(quat, qt.conj(prev[1]))
             aim_quat = np.array(qt.mul(rel, quat))
         self._target_prev = (pos.copy(), quat.copy())
-        q_des = self.arm.ik(aim_pos, aim_quat, self._q)
+        # seeded with the last solution: the target moved a few millimetres since, so one or
+        # two refinement steps converge (the measured joints lag it by the limiter's braking)
+        seed = self._q if self._q_des_prev is None or self._holding else self._q_des_prev
+        q_des = self.arm.ik(aim_pos, aim_quat, seed)
         self._qd = self._limit(q_des, self._q, self._qd, dt)
         # the tool's linear Jacobian at this tick's joints: between controller ticks the
         # joints move at the constant rate chosen here, so J(q_tick)·q̇ is the tool velocity
