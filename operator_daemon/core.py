@@ -66,7 +66,7 @@ from shared.clock import ClockFilter, EchoRtt, RttEstimator
 from shared.errors import SceneError, WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, session_tag
-from shared.loop import PeriodStats
+from shared.loop import PeriodStats, overload_values
 from shared.motion import parse_motion
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
 from shared.viz import VizSink
@@ -241,7 +241,8 @@ class OperatorCore:
         self._viz_bodies: dict[int, int] = {}
         self._pen_down = False
         self._prev_tick_ns: int | None = None
-        self._period_max_ns = 0
+        self._period_max_ns = 0  # longest period since the view's last scalar
+        self._status_period_max_ns = 0  # … since the last Status
         self._last_oneway_ns: int | None = None
         self.jitter: JitterBuffer[RemoteSample] = JitterBuffer(config.jitter)
         self.clock = ClockFilter()
@@ -270,6 +271,7 @@ class OperatorCore:
         ]
         self._pub_kin = transport.publisher(self.keys.operator_kinematics, DataClass.KINEMATIC)
         self._pub_ctl = transport.publisher(self.keys.operator_control, DataClass.CONTROL)
+        self._pub_status = transport.publisher(self.keys.operator_status, DataClass.CONTROL)
         # state
         self.state = State.WAITING
         self._seq = 0
@@ -307,6 +309,7 @@ class OperatorCore:
                 "clock_probes",
                 "clock_replies",
                 "status_messages",
+                "status_sent",
                 "monitor_interventions",
                 "motion_laws",
                 "bad_motion_laws",
@@ -521,8 +524,11 @@ class OperatorCore:
                 encode_message(SessionStart(self.config.session, ROLE_OPERATOR, now_ns))
             )
         prev = self._prev_tick_ns
-        if prev is not None and now_ns - prev > self._period_max_ns:
-            self._period_max_ns = now_ns - prev
+        if prev is not None:
+            if now_ns - prev > self._period_max_ns:
+                self._period_max_ns = now_ns - prev
+            if now_ns - prev > self._status_period_max_ns:
+                self._status_period_max_ns = now_ns - prev
         self._prev_tick_ns = now_ns
         self._drain_control(now_ns)
         self._drain_model(now_ns)
@@ -886,6 +892,28 @@ class OperatorCore:
             self._pub_ctl.put(
                 encode_message(Heartbeat(ROLE_OPERATOR, self._hb_seq, now_ns, self.state.value))
             )
+            self._publish_status(now_ns)
+
+    def _publish_status(self, now_ns: int) -> None:
+        """Overload figures for the remote (and its log/view): missed deadlines, the longest
+        period since the last status, jitter-buffer skipped/late/lost; the state as text."""
+        js = self.jitter.stats()
+        values = overload_values(
+            self.period_stats,
+            self._status_period_max_ns,
+            skipped=js.skipped,
+            late=js.late,
+            lost=js.lost,
+        )
+        self._status_period_max_ns = 0
+        self._pub_status.put(
+            encode_message(Status(ROLE_OPERATOR, now_ns, {}, values, self.state.value))
+        )
+        self.counters["status_sent"] += 1
+        if self.viz is not None:
+            for name in ("loop_missed", "kin_skipped", "kin_late"):
+                viz_value = values[name]
+                self.viz.scalar(f"operator/{name}", viz_value, now_ns)
 
     # -- outputs -------------------------------------------------------------------------
 

@@ -24,7 +24,9 @@ remote's clock):
    command relative to the current tool pose; obstacles = scene objects with ``obstacle =
    true``, moved with the scene; **the board is never a monitor obstacle**: the marker must
    touch it and its compliance bounds the force; a restricted zone that permits only the tool
-   is available through ``monitor.zones`` for other surfaces) → ``robot.command``;
+   is available through ``monitor.zones`` for other surfaces) → ``robot.command``; this
+   stage runs one 1 ms tick before the robot's own controller tick (IK), so the two never
+   load the same tick;
    loop C: for every observation the controller used, (true-motion time, use time);
 7. robot update (1 kHz), ink (marker contact points in the board frame, force), the remote
    kinematic sample every tick (robot pose, measured force, observed objects, echo of the last
@@ -55,7 +57,7 @@ from shared import quat as qt
 from shared.errors import TransportError, WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, session_tag
-from shared.loop import PeriodStats
+from shared.loop import PeriodStats, overload_values
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
 from shared.viz import VizSink
 from shared.wire.kinematic import (
@@ -208,9 +210,12 @@ class RemoteCore:
         # inboxes and publishers
         self._kin = RingInbox(maxlen=256)
         self._ctl_in = FifoInbox()
+        self._op_status_in = FifoInbox()
+        self.operator_status: Status | None = None  # the operator's last overload report
         self._subs = [
             transport.subscribe(self.keys.operator_kinematics, self._kin),
             transport.subscribe(self.keys.operator_control, self._ctl_in),
+            transport.subscribe(self.keys.operator_status, self._op_status_in),
             transport.queryable(self.keys.model_snapshot, self._serve_snapshot),
         ]
         self._pub_kin = transport.publisher(self.keys.remote_kinematics, DataClass.KINEMATIC)
@@ -307,6 +312,7 @@ class RemoteCore:
             self._period_max_ns = now_ns - prev
         self._prev_tick_ns = now_ns
         self._drain_control(now_ns)
+        self._drain_operator_status()
         self._drain_kinematics(now_ns)
         self._watchdog(now_ns)
         self._world_step(now_ns)
@@ -330,7 +336,11 @@ class RemoteCore:
         self.scene.start(now_ns)
         self._snapshot_bytes = encode_message(self.scene.snapshot())
         self.robot.connect(now_ns)
-        self._next_control_ns = now_ns
+        # the command stage runs one tick before the robot's controller tick (the robot's
+        # schedule starts at connect), so mismatch + monitor and the robot's IK never share a
+        # 1 ms tick: the command is 1 ms old when the controller acts on it
+        period = self.robot.control_period_ns
+        self._next_control_ns = now_ns + (period - MS if period > MS else 0)
         self._pub_ctl.put(
             encode_message(SessionStart(self.config.session, ROLE_REMOTE, self.epoch))
         )
@@ -361,6 +371,18 @@ class RemoteCore:
                 self.counters["heartbeats_received"] += 1
             else:
                 self.counters["malformed_dropped"] += 1
+
+    def _drain_operator_status(self) -> None:
+        for rec in self._op_status_in.drain():
+            try:
+                msg = decode_message(rec.payload)
+            except WireError:
+                self.counters["malformed_dropped"] += 1
+                continue
+            if not isinstance(msg, Status):
+                self.counters["malformed_dropped"] += 1
+                continue
+            self.operator_status = msg
 
     def _drain_kinematics(self, now_ns: int) -> None:
         c = self.counters
@@ -574,8 +596,19 @@ class RemoteCore:
                 values["min_distance_m"] = float(m.min_distance_m)
             values["abs_det"] = float(m.abs_det)
             values["speed_scale"] = float(m.speed_scale)
-        values["loop_period_max_ms"] = self._period_max_ns / 1e6
+        js = self.jitter.stats()
+        overload = overload_values(
+            self.period_stats,
+            self._period_max_ns,
+            skipped=js.skipped,
+            late=js.late,
+            lost=js.lost,
+        )
+        values.update(overload)
         self._period_max_ns = 0
+        if self.viz is not None:
+            for name in ("loop_missed", "loop_period_max_ms", "kin_skipped", "kin_late"):
+                self.viz.scalar(f"remote/{name}", overload[name], now_ns)
         text = (
             "holding (watchdog)"
             if self.holding
@@ -675,6 +708,9 @@ class RemoteCore:
                 "counts": dict(self.monitor_counts),
             },
             "mismatch": {"enabled": self.config.mismatch.enabled},
+            "operator_status": None
+            if self.operator_status is None
+            else {"values": dict(self.operator_status.values), "text": self.operator_status.text},
             "ink_points": len(self.ink),
             "max_command_step_m": self.max_command_step_m,
             "loop_c_ms": {

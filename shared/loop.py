@@ -189,3 +189,20 @@ class DeadlineLoop:
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+
+def overload_values(
+    stats: PeriodStats | None, period_max_ns: int, *, skipped: int, late: int, lost: int
+) -> dict[str, float]:
+    """A daemon's overload figures for its ``Status`` message and its view: deadlines the
+    loop skipped (re-anchored past), the longest period since the last report, and the
+    kinematic samples its jitter buffer dropped as superseded (``skipped``), received after
+    their slot (``late``) or never received (``lost``). Cumulative counts, so a lost status
+    message loses nothing."""
+    return {
+        "loop_missed": float(stats.missed if stats is not None else 0),
+        "loop_period_max_ms": period_max_ns / 1e6,
+        "kin_skipped": float(skipped),
+        "kin_late": float(late),
+        "kin_lost": float(lost),
+    }

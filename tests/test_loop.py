@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from shared.loop import DeadlineLoop, PeriodStats
+from shared.loop import DeadlineLoop, PeriodStats, overload_values
 
 
 def test_period_stats_summary_from_known_periods() -> None:
@@ -139,3 +139,17 @@ def test_on_start_runs_first_on_the_loop_thread_and_its_error_stops_the_loop() -
     loop = DeadlineLoop(1_000_000, step, on_start=refuse)
     loop.start().join(2.0)
     assert isinstance(loop.error, PermissionError) and loop.stats.steps == 0
+
+
+def test_overload_values_report_missed_deadlines_and_jitter_drops() -> None:
+    stats = PeriodStats()
+    stats.missed = 7
+    v = overload_values(stats, 3_500_000, skipped=4, late=2, lost=1)
+    assert v == {
+        "loop_missed": 7.0,
+        "loop_period_max_ms": 3.5,
+        "kin_skipped": 4.0,
+        "kin_late": 2.0,
+        "kin_lost": 1.0,
+    }
+    assert overload_values(None, 0, skipped=0, late=0, lost=0)["loop_missed"] == 0.0
