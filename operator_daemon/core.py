@@ -62,6 +62,7 @@ from operator_daemon.modes import AxisLock, ControlMode, ModeMapper
 from operator_daemon.rendering import ForceSource, RenderResult, TwinRenderer
 from operator_daemon.twin import ApplyResult, Twin, TwinObject
 from operator_daemon.updater import ModelUpdater
+from shared.arrivals import ArrivalLog
 from shared.clock import ClockFilter, EchoRtt, RttEstimator
 from shared.errors import SceneError, WireError
 from shared.jitter import JitterBuffer, PushResult
@@ -245,6 +246,7 @@ class OperatorCore:
         self._status_period_max_ns = 0  # … since the last Status
         self._last_oneway_ns: int | None = None
         self.jitter: JitterBuffer[RemoteSample] = JitterBuffer(config.jitter)
+        self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
         self.clock = ClockFilter()
         self.rtt = RttEstimator()
         self.echo = EchoRtt(estimator=self.rtt)
@@ -763,6 +765,7 @@ class OperatorCore:
             if s is None:
                 continue
             c["remote_samples"] += 1
+            self.arrivals.record(s.seq, rec.arrival_ns)
             self._last_remote_ns = rec.arrival_ns
             if self.clock.has_estimate:
                 self._last_oneway_ns = self.clock.incoming_delay_ns(s.send_ns, rec.arrival_ns)
@@ -959,6 +962,7 @@ class OperatorCore:
             "loop_a": self.loop_a_ms(),
             "loop_a_sample_ms": self.loop_a_sample_ms(),
             "twin_in_rows": self.twin_in_rows(),
+            "arrivals": dict(zip(("seq", "arrival_ns"), self.arrivals.rows(), strict=True)),
             "rtt_echo_ms": {
                 "srtt": self.rtt.srtt_ns / 1e6,
                 "min": (self.rtt.min_ns or 0) / 1e6,

@@ -54,6 +54,7 @@ from remote_daemon.observer import Observation, Observer
 from remote_daemon.robot import RobotDriver, SimRobot
 from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
 from shared import quat as qt
+from shared.arrivals import ArrivalLog
 from shared.errors import TransportError, WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, session_tag
@@ -202,6 +203,7 @@ class RemoteCore:
         self.monitor.set_obstacles(list(self._obstacles.values()))
         self.observer = Observer(cfg.observer)
         self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
+        self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
         self.ink = InkRecorder()
         self.viz = viz if viz is not None and viz.enabled else None
         self._viz_pen_down = False
@@ -391,6 +393,7 @@ class RemoteCore:
             if s is None:
                 continue
             c["operator_samples"] += 1
+            self.arrivals.record(s.seq, rec.arrival_ns)
             arrival = rec.arrival_ns + self._shift_ns
             self._last_arrival_ns = arrival
             self._echo_seq = s.seq
@@ -707,6 +710,7 @@ class RemoteCore:
                 "intervening": self.intervening,
                 "counts": dict(self.monitor_counts),
             },
+            "arrivals": dict(zip(("seq", "arrival_ns"), self.arrivals.rows(), strict=True)),
             "mismatch": {"enabled": self.config.mismatch.enabled},
             "operator_status": None
             if self.operator_status is None
