@@ -7,8 +7,15 @@ square with its inscribed circle on the twin of the moving whiteboard while the 
 on the real one, shows a progress display, stops everything cleanly (SIGINT) and prints a
 summary: drawing error (real ink against the operator's virtual ink, in the board frames),
 loop latencies A/B/C, RTT, one-way delays, loss, jitter-buffer stats, monitor interventions,
-and where the recordings (two ``.rrd`` files) and a drawing PNG were written
-(``runs/demo-<timestamp>/``).
+loop rates and tick durations, the CPU each process used over the run
+(:class:`bench.load.CpuMeter`), and where the recordings (two ``.rrd`` files) and a drawing
+PNG were written (``runs/demo-<timestamp>/``).
+
+It then checks itself: every target of :mod:`bench.targets` is printed beside its measured
+figure with PASS or FAIL (a missing figure fails), the verdicts go into ``summary.json`` and
+the command exits 1 when any target fails. ``--background-load N`` starts N processes that
+keep a core busy before the daemons and stops them after (:class:`bench.load.BackgroundLoad`);
+the loop-rate bound is then 990 Hz instead of 995 Hz.
 """
 
 from __future__ import annotations
@@ -16,12 +23,16 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import os
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
 import typer
+
+from bench import targets as tg
 
 DEFAULT_DIR = Path("runs")
 
@@ -157,7 +168,213 @@ def summary_lines(res: Any, score: dict[str, float], loops: dict[str, float]) ->
         f"{_fmt(loops.get('operator_period_p99_ms'), ' ms')}), remote "
         f"{_fmt(loops.get('remote_rate_hz'), ' Hz', 1)} (p99 {_fmt(loops.get('remote_period_p99_ms'), ' ms')})"
     )
+    op_p, rem_p = op.get("period") or {}, rem.get("period") or {}
+    lines.append(
+        f"tick (step duration) p50 / p99: operator {_fmt(op_p.get('step_p50_us'), '', 0)} / "
+        f"{_fmt(op_p.get('step_p99_us'), ' µs', 0)}, remote {_fmt(rem_p.get('step_p50_us'), '', 0)}"
+        f" / {_fmt(rem_p.get('step_p99_us'), ' µs', 0)}"
+    )
     return lines
+
+
+def cpu_lines(cpu: Mapping[str, Mapping[str, Any]], background_load: int) -> list[str]:
+    """CPU of each process over the run (from :class:`bench.load.CpuMeter`) and the load."""
+    parts = []
+    for name in ("operator", "remote", "emulator"):
+        c = cpu.get(name) or {}
+        parts.append(
+            f"{name} {_fmt(c.get('cpu_pct'), ' %', 1)} ({_fmt(c.get('cpu_s'), ' s', 1)} in "
+            f"{_fmt(c.get('window_s'), ' s', 1)})"
+        )
+    lines = ["CPU over the run (% of one core, with children): " + ", ".join(parts)]
+    loads = [cpu[k].get("cpu_pct") for k in cpu if k.startswith("load")]
+    if background_load:
+        lines.append(
+            f"background load: {background_load} busy process(es) on {os.cpu_count()} CPUs, "
+            f"each {', '.join(_fmt(v, ' %', 0) for v in loads) or '–'} of a core"
+        )
+    else:
+        lines.append("background load: none")
+    return lines
+
+
+def demo_options(
+    *,
+    profile: str = "5g-single",
+    delay_ms: float = 0.0,
+    loss_pct: float | None = None,
+    algorithm: bool = True,
+    measurement_delay_ms: float = 0.0,
+    drawing_speed_m_s: float = 0.03,
+    side_m: float = 0.10,
+    duration_s: float | None = None,
+    seed: int = 1,
+    viz_rrd: bool = True,
+) -> Any:
+    """The demo's :class:`bench.live.LiveOptions` (also what ``teleop-bench profile`` runs)."""
+    from bench.drawing import BoardMotion
+    from bench.live import LiveOptions, drawing_duration_s
+
+    return LiveOptions(
+        profile=profile,
+        delay_ms=delay_ms,
+        loss_pct=loss_pct,
+        seed=seed,
+        algorithm=algorithm,
+        measurement_delay_ms=measurement_delay_ms,
+        duration_s=duration_s or drawing_duration_s(side_m, drawing_speed_m_s),
+        board=BoardMotion(),
+        side_m=side_m,
+        drawing_speed_m_s=drawing_speed_m_s,
+        session="demo",
+        viz_rrd=viz_rrd,
+    )
+
+
+def session_pids(session: Any) -> dict[str, int]:
+    """The pids of a started :class:`bench.live.LiveSession`'s processes, by role."""
+    out = {}
+    for name, child in (
+        ("operator", session.operator),
+        ("remote", session.remote),
+        ("emulator", session.proxy),
+    ):
+        if child is not None:
+            out[name] = int(child.proc.pid)
+    return out
+
+
+def run_session(
+    session: Any,
+    console: Any,
+    *,
+    extra_pids: Mapping[str, int] | None = None,
+    on_started: Callable[[Mapping[str, int]], Mapping[str, int] | None] | None = None,
+) -> tuple[Any, dict[str, dict[str, Any]]]:
+    """Start ``session`` (a :class:`bench.live.LiveSession`), show progress until the
+    operator ends its run, stop everything; (its result, CPU per process over the run: the
+    daemons, the emulator and ``extra_pids``, each from the moment all three are up until
+    the operator has exited — its own shutdown included — or the process ended, if
+    earlier). ``on_started`` gets the daemons' pids once all three are up (e.g. to attach
+    py-spy) and may return more pids to measure."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from bench.load import CpuMeter
+
+    dur = session.opts.duration_s
+    t0 = time.monotonic()
+    meter: CpuMeter | None = None
+    try:
+        with console.status("starting the remote, the emulator and the operator…"):
+            session.start()
+        console.print(f"  started in {time.monotonic() - t0:.1f} s")
+        pids = session_pids(session)
+        meter = CpuMeter({**pids, **(extra_pids or {})}).start()
+        if on_started is not None:
+            for name, pid in (on_started(pids) or {}).items():
+                meter.add(name, pid)
+        with Progress(
+            TextColumn("[bold]{task.fields[state]}[/]"),
+            BarColumn(),
+            TimeElapsedColumn(),
+            TextColumn("{task.fields[net]}"),
+            console=console,
+            transient=False,
+        ) as progress:
+            task = progress.add_task("draw", total=dur, state="WAITING", net="")
+            run_t0 = time.monotonic()
+            while session.operator_running():
+                assert session.operator is not None
+                net, flowing = _proxy_progress(session.files["proxy_stats"])
+                state = _operator_state(session.operator.stderr_lines, flowing)
+                progress.update(
+                    task,
+                    completed=min(dur, time.monotonic() - run_t0),
+                    state=f"{state:8s}",
+                    net=net,
+                )
+                time.sleep(0.25)
+            progress.update(task, completed=dur)
+        meter.stop()  # the run is over: the shutdown below is not counted
+        session.wait_operator(timeout_s=30.0)
+        with console.status("stopping…"):
+            session.stop()
+        res = session.result()
+    finally:
+        if meter is not None:
+            meter.stop()
+        session.stop()
+    assert meter is not None
+    return res, meter.result()
+
+
+def conclude(
+    res: Any,
+    opts: Any,
+    cpu: Mapping[str, Mapping[str, Any]],
+    out_dir: Path,
+    console: Any,
+    *,
+    background_load: int = 0,
+) -> int:
+    """Score a finished demo run, write ``summary.json`` and ``drawing.png``, print the
+    summary and the targets (PASS/FAIL beside each measured figure); the exit code (0 only
+    when every target passed)."""
+    from bench.drawing import Condition, pattern_polyline
+    from bench.loops import analyse
+    from bench.scoring import score_drawing
+
+    cond = Condition(side_m=opts.side_m, drawing_speed_m_s=opts.drawing_speed_m_s)
+    pattern = pattern_polyline(cond)
+    score = score_drawing(res.real_xy, res.virtual_xy, pattern, res.real_force_n).as_dict()
+    loops, _rows = analyse(res.operator_stats, res.remote_stats)
+    cpu_pct = {k: v.get("cpu_pct") for k, v in cpu.items()}
+    figures = tg.demo_figures(res.operator_stats, res.remote_stats, score, loops, cpu_pct)
+    verdicts = tg.evaluate(tg.demo_targets(background_load), figures)
+    code = tg.exit_code(verdicts)
+    rate_hz = tg.LOADED_RATE_HZ if background_load > 0 else tg.RATE_HZ
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png = plot_drawing(
+        res,
+        pattern,
+        out_dir / "drawing.png",
+        f"{opts.profile}: mean error {_fmt(score.get('mean_error_mm'), ' mm', 3)}, coverage "
+        f"{_fmt(score.get('coverage_2mm_pct'), ' %', 1)}",
+    )
+    summary = {
+        "profile": opts.profile,
+        "duration_s": opts.duration_s,
+        "background_load": background_load,
+        "cpus": os.cpu_count(),
+        "score": score,
+        "loops": loops,
+        "cpu": {k: dict(v) for k, v in cpu.items()},
+        "figures": figures,
+        "rate_target_hz": rate_hz,
+        "targets": [v.as_dict() for v in verdicts],
+        "passed": code == 0,
+    }
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    console.rule("summary")
+    for line in [*summary_lines(res, score, loops), *cpu_lines(cpu, background_load)]:
+        console.print(line, highlight=False, markup=False)
+    console.rule("targets")
+    note = (
+        f"loop rates ≥ {rate_hz:g} Hz: background load {background_load} (≥ {tg.RATE_HZ:g} Hz without)"
+        if background_load > 0
+        else f"loop rates ≥ {rate_hz:g} Hz (no background load)"
+    )
+    console.print(f"  {note}", highlight=False, markup=False)
+    for line in tg.table_lines(verdicts, figures):
+        console.print(line, highlight=False, markup=False, soft_wrap=True)
+    console.rule("files")
+    console.print(f"outputs: {out_dir}", highlight=False)
+    console.print(f"drawing image: {png}", highlight=False)
+    recs = " ".join(str(p) for p in res.recordings)
+    if res.recordings:
+        console.print(f"recordings: {recs}", highlight=False)
+        console.print(f"open them with: .venv/bin/rerun {recs}", highlight=False)
+    return code
 
 
 def register(app: typer.Typer) -> None:
@@ -180,99 +397,51 @@ def register(app: typer.Typer) -> None:
             float | None, typer.Option(help="operator run time (default: the pattern + 3 s)")
         ] = None,
         seed: Annotated[int, typer.Option(help="emulator and observer seed")] = 1,
+        background_load: Annotated[
+            int,
+            typer.Option(
+                min=0,
+                help="processes that each keep a core busy, from before the daemons start "
+                f"until they stop (the rate target is then {tg.LOADED_RATE_HZ:g} Hz)",
+            ),
+        ] = 0,
         out: Annotated[
             Path | None, typer.Option(help="output directory (default runs/demo-<timestamp>)")
         ] = None,
     ) -> None:
         """Remote + emulator + operator live on loopback: the drawing task, a progress
-        display and a summary (the README's main job)."""
+        display, a summary and every target marked PASS or FAIL (exit status 1 if any
+        fails)."""
         from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from bench.drawing import BoardMotion, Condition, pattern_polyline
-        from bench.live import LiveOptions, LiveSession, drawing_duration_s
-        from bench.loops import analyse
-        from bench.scoring import score_drawing
+        from bench.live import LiveSession
+        from bench.load import BackgroundLoad
 
         console = Console()
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out_dir = (out or DEFAULT_DIR / f"demo-{stamp}").resolve()
-        dur = duration_s or drawing_duration_s(side_m, drawing_speed_m_s)
-        opts = LiveOptions(
+        opts = demo_options(
             profile=profile,
             delay_ms=delay_ms,
             loss_pct=loss_pct,
-            seed=seed,
             algorithm=not no_algorithm,
             measurement_delay_ms=measurement_delay_ms,
-            duration_s=dur,
-            board=BoardMotion(),
-            side_m=side_m,
             drawing_speed_m_s=drawing_speed_m_s,
-            session="demo",
-            viz_rrd=True,
+            side_m=side_m,
+            duration_s=duration_s,
+            seed=seed,
         )
         console.print(
             f"[bold]teleop demo[/]: remote + teleop-netem ({profile}"
             f"{f' +{delay_ms:g} ms' if delay_ms else ''}) + operator on loopback, "
-            f"algorithm {'off' if no_algorithm else 'on'}, {dur:.0f} s → {out_dir}"
+            f"algorithm {'off' if no_algorithm else 'on'}, {opts.duration_s:.0f} s"
+            f"{f', background load {background_load}' if background_load else ''} → {out_dir}"
         )
         t0 = time.monotonic()
-        session = LiveSession(opts, out_dir)
-        try:
-            with console.status("starting the remote, the emulator and the operator…"):
-                session.start()
-            console.print(f"  started in {time.monotonic() - t0:.1f} s")
-            with Progress(
-                TextColumn("[bold]{task.fields[state]}[/]"),
-                BarColumn(),
-                TimeElapsedColumn(),
-                TextColumn("{task.fields[net]}"),
-                console=console,
-                transient=False,
-            ) as progress:
-                task = progress.add_task("draw", total=dur, state="WAITING", net="")
-                run_t0 = time.monotonic()
-                while session.operator_running():
-                    assert session.operator is not None
-                    net, flowing = _proxy_progress(session.files["proxy_stats"])
-                    state = _operator_state(session.operator.stderr_lines, flowing)
-                    progress.update(
-                        task,
-                        completed=min(dur, time.monotonic() - run_t0),
-                        state=f"{state:8s}",
-                        net=net,
-                    )
-                    time.sleep(0.25)
-                progress.update(task, completed=dur)
-            session.wait_operator(timeout_s=30.0)
-            with console.status("stopping…"):
-                session.stop()
-            res = session.result()
-        finally:
-            session.stop()
-        cond = Condition(side_m=side_m, drawing_speed_m_s=drawing_speed_m_s)
-        pattern = pattern_polyline(cond)
-        score = score_drawing(res.real_xy, res.virtual_xy, pattern, res.real_force_n).as_dict()
-        loops, _rows = analyse(res.operator_stats, res.remote_stats)
-        png = plot_drawing(
-            res,
-            pattern,
-            out_dir / "drawing.png",
-            f"{profile}: mean error {_fmt(score.get('mean_error_mm'), ' mm', 3)}, coverage "
-            f"{_fmt(score.get('coverage_2mm_pct'), ' %', 1)}",
-        )
-        (out_dir / "summary.json").write_text(
-            json.dumps({"score": score, "loops": loops}, indent=2, default=str) + "\n"
-        )
-        console.rule("summary")
-        for line in summary_lines(res, score, loops):
-            console.print(line, highlight=False, markup=False)
-        console.rule("files")
-        console.print(f"outputs: {out_dir}", highlight=False)
-        console.print(f"drawing image: {png}", highlight=False)
-        recs = " ".join(str(p) for p in res.recordings)
-        if res.recordings:
-            console.print(f"recordings: {recs}", highlight=False)
-            console.print(f"open them with: .venv/bin/rerun {recs}", highlight=False)
+        with BackgroundLoad(background_load) as load:
+            load_pids = {f"load {i + 1}": pid for i, pid in enumerate(load.pids)}
+            res, cpu = run_session(LiveSession(opts, out_dir), console, extra_pids=load_pids)
+        code = conclude(res, opts, cpu, out_dir, console, background_load=background_load)
         console.print(f"done in {time.monotonic() - t0:.0f} s", highlight=False)
+        if code:
+            raise typer.Exit(code)
