@@ -22,6 +22,7 @@ SUITES: tuple[str, ...] = (
     "drawing",
     "loops",
     "demo",
+    "profile",
 )
 
 app = typer.Typer(
