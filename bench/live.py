@@ -169,6 +169,9 @@ class LiveOptions:
     # unless the profile says otherwise); "none" limits the loss to the UDP link
     tcp_loss: str | None = None
     jitter_mode: str | None = None  # both daemons' jitter.mode ("passthrough": no buffer)
+    # a reference path t_s,x_m,y_m,z_m[,engage] the operator draws instead of the pattern,
+    # in the twin board's frame (device.kind = "csv", csv_frame = "board", as bench.sim does)
+    csv_path: str | None = None
     operator_args: tuple[str, ...] = ()
     remote_args: tuple[str, ...] = ()
 
@@ -349,9 +352,12 @@ class LiveSession:
 
     def operator_argv(self) -> list[str]:
         o, f = self.opts, self.files
-        ocfg: dict[str, Any] = {
-            "device": {"pattern": {"side_m": o.side_m, "drawing_speed_m_s": o.drawing_speed_m_s}}
+        device: dict[str, Any] = {
+            "pattern": {"side_m": o.side_m, "drawing_speed_m_s": o.drawing_speed_m_s}
         }
+        if o.csv_path is not None:
+            device.update(kind="csv", csv_path=str(Path(o.csv_path).resolve()), csv_frame="board")
+        ocfg: dict[str, Any] = {"device": device}
         if o.jitter_mode is not None:
             ocfg["jitter"] = {"mode": o.jitter_mode}
         f["operator_config"].write_text(to_toml(ocfg))
@@ -510,9 +516,22 @@ def drawing_duration_s(side_m: float, drawing_speed_m_s: float) -> float:
     return pat.duration_s + 3.0
 
 
+def csv_duration_s(path: str | Path) -> float:
+    """How long the operator needs for a CSV reference path (plus the same margin)."""
+    from operator_daemon.patterns import CsvPath
+
+    return CsvPath.load(Path(path)).duration_s + 3.0
+
+
 def options_for(cond: Any, **overrides: Any) -> LiveOptions:
-    """The live options of a :class:`bench.drawing.Condition`."""
-    duration = cond.duration_s or drawing_duration_s(cond.side_m, cond.drawing_speed_m_s)
+    """The live options of a :class:`bench.drawing.Condition`; a ``path_csv`` is drawn in the
+    twin board's frame, like the scripted pattern (and like :mod:`bench.sim`)."""
+    if cond.duration_s:
+        duration = cond.duration_s
+    elif cond.path_csv is not None:
+        duration = csv_duration_s(cond.path_csv)
+    else:
+        duration = drawing_duration_s(cond.side_m, cond.drawing_speed_m_s)
     opts = LiveOptions(
         profile=cond.profile,
         delay_ms=cond.network_delay_ms,
@@ -526,14 +545,8 @@ def options_for(cond: Any, **overrides: Any) -> LiveOptions:
         board=cond.board,
         side_m=cond.side_m,
         drawing_speed_m_s=cond.drawing_speed_m_s,
+        csv_path=cond.path_csv,
     )
-    if cond.path_csv is not None:
-        opts = LiveOptions(
-            **{
-                **{k: getattr(opts, k) for k in opts.__dataclass_fields__},
-                "operator_args": ("--device", "csv", "--csv-path", str(cond.path_csv)),
-            }
-        )
     if overrides:
         opts = LiveOptions(
             **{**{k: getattr(opts, k) for k in opts.__dataclass_fields__}, **overrides}

@@ -16,6 +16,7 @@ import pytest
 from bench.drawing import BoardMotion, Condition
 from bench.live import LiveOptions, LiveSession, drawing_duration_s, run_live_drawing
 from shared.testing import wait_until
+from tests.csv_paths import write_square_csv
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 
@@ -32,13 +33,31 @@ def _proxy_down_packets(path: Path) -> int:
 
 
 def test_live_drawing_through_the_proxy_has_bounded_error() -> None:
+    """The demo's drawing targets (bench.targets): coverage ≥ 95 %, max error ≤ 3 mm, false
+    contact ≤ 5 mm."""
     row = run_live_drawing(Condition(side_m=SIDE_M, drawing_speed_m_s=SPEED_M_S, seed=3))
     assert row["mode"] == "live"
     assert row["real_ink_points"] > 200 and row["virtual_ink_points"] > 200
     assert row["mean_error_mm"] is not None and row["mean_error_mm"] < 2.0, row
-    assert row["coverage_2mm_pct"] is not None and row["coverage_2mm_pct"] > 80.0, row
+    assert row["coverage_2mm_pct"] is not None and row["coverage_2mm_pct"] >= 95.0, row
+    assert row["max_error_mm"] is not None and row["max_error_mm"] <= 3.0, row
+    assert row["false_contact_mm"] is not None and row["false_contact_mm"] <= 5.0, row
     assert row["alarms"] == 0 or row["alarms"] == 1, row  # at most the start-up one
     assert len(row["_real_xy"]) == row["real_ink_points"]
+
+
+def test_live_csv_path_is_drawn_on_the_board(tmp_path: Path) -> None:
+    """A CSV reference path (a 4 cm square at 0.05 m/s) is applied in the twin board's frame,
+    as the scripted pattern is: the pen reaches the moving board, both inks exist, and the
+    real ink follows both the virtual ink and the path itself."""
+    csv = write_square_csv(tmp_path / "square.csv", side_m=0.04, speed_m_s=0.05)
+    row = run_live_drawing(Condition(path_csv=str(csv), seed=4), tmp_path / "run")
+    assert row["mode"] == "live" and row["pattern"] == str(csv)
+    assert row["real_ink_points"] > 100 and row["virtual_ink_points"] > 100, row
+    assert row["mean_error_mm"] is not None and row["mean_error_mm"] < 2.0, row
+    assert row["max_error_mm"] is not None and row["max_error_mm"] <= 3.0, row
+    assert row["pattern_error_mm"] is not None and row["pattern_error_mm"] < 2.0, row
+    assert row["virtual_ink_mm"] is not None and row["virtual_ink_mm"] > 100.0, row  # of 160 mm
 
 
 def test_remote_killed_alarm_rejoin_rebuild_and_no_jump(tmp_path: Path) -> None:
