@@ -15,7 +15,9 @@ remote's clock):
    holds (the hold is commanded in the tick the timeout expires, so the commanded speed is zero
    within the timeout + one tick ≤ one control period); a sample arriving afterwards resumes:
    the command is re-anchored at the held pose and moves toward the new target no faster than
-   ``max_speed_m_s`` (the same Cartesian rate limit every command passes);
+   ``max_speed_m_s`` (the same Cartesian rate limit every command passes); a released
+   sample with ``engaged = false`` (hand off the device, or the operator in ALARM) holds the
+   robot the same way until an engaged one arrives;
 5. world: true object poses from the scene's motion laws → observer ring (measurement delay,
    noise) → S;
 6. at the robot's controller rate: imitation controller — :class:`MismatchMapper` with the
@@ -88,6 +90,8 @@ from shared.wire.messages import (
 )
 
 MS = 1_000_000
+HOLD_WATCHDOG = "watchdog"  # no operator sample for watchdog_timeout_ms
+HOLD_DISENGAGED = "disengaged"  # the operator's samples say engaged = false
 DOMAIN = "remote"
 
 
@@ -179,7 +183,11 @@ class RemoteCore:
         self.tag = session_tag(cfg.session)
         self.scene = Scene(scene or load_scene(cfg.scene_file or DEFAULT_SCENE))
         self._world = _SceneWorld(self.scene)
-        self.robot: RobotDriver = robot or SimRobot(cfg.robot, self._world)
+        self.robot: RobotDriver = robot or SimRobot(
+            cfg.robot,
+            self._world,
+            tool_speed_limit_m_s=min(cfg.max_speed_m_s, cfg.monitor.max_speed_m_s),
+        )
         arm = getattr(self.robot, "arm", None)
         self._own_arm = not isinstance(arm, ArmKinematics)
         self.arm: ArmKinematics = (
@@ -238,7 +246,8 @@ class RemoteCore:
         self._next_control_ns: int | None = None
         self._cmd_pos: np.ndarray | None = None
         self._cmd_quat: np.ndarray | None = None
-        self.holding = False
+        self._hold_reasons: set[str] = set()
+        self.watchdog_holding = False
         self.watchdog_trips = 0
         self.watchdog_hold_ns: int | None = None
         self.intervening = False
@@ -281,6 +290,7 @@ class RemoteCore:
                 "commands",
                 "watchdog_holds",
                 "watchdog_resumes",
+                "disengaged_holds",
                 "monitor_interventions",
                 "ink_points",
             ),
@@ -317,6 +327,7 @@ class RemoteCore:
         self._drain_operator_status()
         self._drain_kinematics(now_ns)
         self._watchdog(now_ns)
+        self._engagement(now_ns)
         self._world_step(now_ns)
         assert self._next_control_ns is not None
         if now_ns >= self._next_control_ns:
@@ -422,25 +433,61 @@ class RemoteCore:
         if last is None:
             return
         timed_out = now_ns - last >= self.config.watchdog_timeout_ms * MS
-        if timed_out and not self.holding:
-            self.holding = True
+        if timed_out and not self.watchdog_holding:
+            self.watchdog_holding = True
             self.watchdog_trips += 1
             self.watchdog_hold_ns = now_ns
             self.counters["watchdog_holds"] += 1
-            self.robot.hold(now_ns)
+            self._hold(HOLD_WATCHDOG, now_ns)
             if self.viz is not None:
                 self.viz.event(DOMAIN, "watchdog: operator silent, robot holding", now_ns, "WARN")
-        elif not timed_out and self.holding:
-            self.holding = False
+        elif not timed_out and self.watchdog_holding:
+            self.watchdog_holding = False
             self.counters["watchdog_resumes"] += 1
-            self.robot.resume(now_ns)
-            st = self.robot.state()  # re-anchor: the command restarts at the held pose
-            self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
-            self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
             self.jitter.reset()
             self._op = None
+            self._release(HOLD_WATCHDOG, now_ns)
             if self.viz is not None:
-                self.viz.event(DOMAIN, "watchdog: operator back, following", now_ns)
+                self.viz.event(DOMAIN, "watchdog: operator back", now_ns)
+
+    def _engagement(self, now_ns: int) -> None:
+        """``engaged = false`` (hand off the device, device stale, or the operator in ALARM,
+        which sends every sample disengaged) holds the robot where it is; engaged again,
+        it follows from the held pose."""
+        op = self._op
+        if op is None:
+            return
+        if not op.engaged and HOLD_DISENGAGED not in self._hold_reasons:
+            self.counters["disengaged_holds"] += 1
+            self._hold(HOLD_DISENGAGED, now_ns)
+            if self.viz is not None:
+                self.viz.event(DOMAIN, "operator disengaged: robot holding", now_ns, "WARN")
+        elif op.engaged and HOLD_DISENGAGED in self._hold_reasons:
+            self._release(HOLD_DISENGAGED, now_ns)
+            if self.viz is not None:
+                self.viz.event(DOMAIN, "operator engaged", now_ns)
+
+    def _hold(self, reason: str, now_ns: int) -> None:
+        """Stop the robot for ``reason`` (it stays stopped while any reason holds)."""
+        if not self._hold_reasons:
+            self.robot.hold(now_ns)
+        self._hold_reasons.add(reason)
+
+    def _release(self, reason: str, now_ns: int) -> None:
+        """Drop one hold reason; with none left the robot follows again, the command
+        re-anchored at the held pose (so it moves on no faster than the rate limit)."""
+        self._hold_reasons.discard(reason)
+        if self._hold_reasons or not self.robot.holding:
+            return
+        self.robot.resume(now_ns)
+        st = self.robot.state()
+        self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
+        self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
+
+    @property
+    def holding(self) -> bool:
+        """True while the robot is held (watchdog, operator disengaged)."""
+        return bool(self._hold_reasons)
 
     def _world_step(self, now_ns: int) -> None:
         poses = {oid: self.scene.pose_at(oid, now_ns) for oid in self.scene.objects}
@@ -613,7 +660,7 @@ class RemoteCore:
             for name in ("loop_missed", "loop_period_max_ms", "kin_skipped", "kin_late"):
                 self.viz.scalar(f"remote/{name}", overload[name], now_ns)
         text = (
-            "holding (watchdog)"
+            f"holding ({', '.join(sorted(self._hold_reasons))})"
             if self.holding
             else ("monitor intervening" if self.intervening else "")
         )
@@ -700,7 +747,8 @@ class RemoteCore:
                 "idle": js.idle,
             },
             "watchdog": {
-                "holding": self.holding,
+                "holding": self.watchdog_holding,
+                "hold_reasons": sorted(self._hold_reasons),
                 "trips": self.watchdog_trips,
                 "timeout_ms": self.config.watchdog_timeout_ms,
                 "last_hold_ns": self.watchdog_hold_ns,

@@ -17,6 +17,9 @@ URDF, default the xArm 6 of ``pybullet_data``):
   simulator extrapolates the target by its rate over the last period (feed-forward), so a
   steadily moving target is tracked with no lag (only its acceleration shows as error). The
   limiter turns any remaining step into motion within the joint limits.
+- Tool speed cap: the joint rates of a controller tick are scaled down so the tool's own
+  Cartesian speed (J·q̇) stays within ``tool_speed_limit_m_s`` (the command is rate-limited
+  too, but catching up a lag would otherwise move the tool faster than its command).
 - Compliant marker tool (~0.1 m, pointing down): :class:`CompliantMarker`. When the
   uncompressed tip would be below the board surface the marker compresses along its axis;
   force = k_tool · compression (capped at ``max_compression_m``; beyond it the marker is
@@ -184,6 +187,10 @@ class CompliantMarker:
 
 # ----------------------------------------------------------------------------- sim robot
 
+#: The cap is applied to J(q_tick)·q̇, the tool velocity to first order; the arc the tool
+#: really follows within one 4 ms controller period is a little longer, so keep 2 % in hand.
+_CAP_MARGIN = 0.98
+
 
 class SimRobotConfig(Frozen):
     urdf: str = DEFAULT_URDF
@@ -207,8 +214,13 @@ class SimRobot(RobotDriver):
         config: SimRobotConfig | None = None,
         world: ToolWorld | None = None,
         arm: ArmKinematics | None = None,
+        *,
+        tool_speed_limit_m_s: float = 0.25,
     ) -> None:
         self.config = cfg = config or SimRobotConfig()
+        if not 0.0 < tool_speed_limit_m_s <= 1.0:
+            raise ValueError(f"tool_speed_limit_m_s must be in (0, 1], got {tool_speed_limit_m_s}")
+        self.tool_speed_limit_m_s = float(tool_speed_limit_m_s)
         self.arm = arm or ArmKinematics(
             cfg.urdf, cfg.marker.length_m, tool_radius_m=cfg.marker.radius_m
         )
@@ -234,6 +246,7 @@ class SimRobot(RobotDriver):
         self.ticks = 0
         self.commanded_speed_m_s = 0.0  # Cartesian speed of the command the servo acts on
         self.max_joint_step_rad = 0.0
+        self.speed_capped_ticks = 0  # controller ticks whose joint rates the tool cap scaled
 
     # --------------------------------------------------------------- contract
 
@@ -329,11 +342,20 @@ class SimRobot(RobotDriver):
         # two refinement steps converge (the measured joints lag it by the limiter's braking)
         seed = self._q if self._q_des_prev is None or self._holding else self._q_des_prev
         q_des = self.arm.ik(aim_pos, aim_quat, seed)
-        self._qd = self._limit(q_des, self._q, self._qd, dt)
+        qd = self._limit(q_des, self._q, self._qd, dt)
         # the tool's linear Jacobian at this tick's joints: between controller ticks the
         # joints move at the constant rate chosen here, so J(q_tick)·q̇ is the tool velocity
         # to first order (one Jacobian per controller tick instead of one per 1 ms state)
-        self._jac_lin = self.arm.jacobian(self._q)[:3]
+        self._jac_lin = jac = self.arm.jacobian(self._q)[:3]
+        # the speed cap holds on the tool's own motion, not only on the command: catching up
+        # a lag (feed-forward, braking, a re-anchor) would otherwise move it faster
+        v = jac @ qd
+        speed = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+        cap = self.tool_speed_limit_m_s * _CAP_MARGIN
+        if speed > cap:
+            qd = qd * (cap / speed)
+            self.speed_capped_ticks += 1
+        self._qd = qd
         self.max_joint_step_rad = max(self.max_joint_step_rad, float(np.abs(self._qd).max() * dt))
 
     def _limit(self, q_des: Vec, q: Vec, qd_prev: Vec, dt: float) -> Vec:

@@ -83,6 +83,8 @@ def _operator_sample(
     pos: tuple[float, float, float],
     tag: int,
     objects: tuple[ObjectState, ...] = (),
+    *,
+    engaged: bool = True,
 ) -> bytes:
     return encode_operator(
         OperatorSample(
@@ -93,6 +95,7 @@ def _operator_sample(
             (0.0, 0.0, 0.0, 1.0),
             (0.0, 0.0, 0.0),
             (0.0, 0.0, 0.0),
+            engaged=engaged,
             objects=objects,
         )
     )
@@ -231,4 +234,57 @@ def test_60hz_controller_and_measurement_delay() -> None:
     assert st["loop_c_ms"]["mean"] == pytest.approx(20.0 + 7.8, abs=0.8)
     pos = np.array(core.robot.state().tool_position_m)
     assert np.linalg.norm(pos - [0.40, 0.03 * 599 / 600, 0.25]) < 2e-3
+    core.close()
+
+
+def _drive(core, net, pub, tag, seq, t0_ms, n_ms, pos, *, engaged=True):  # type: ignore[no-untyped-def]
+    """Send one operator sample per 1 ms tick for ``n_ms`` ticks; returns (seq, tool path)."""
+    path = []
+    for k in range(t0_ms, t0_ms + n_ms):
+        t = k * MS
+        pub.put(_operator_sample(seq, t, pos(k) if callable(pos) else pos, tag, engaged=engaged))
+        seq += 1
+        net.deliver_due(t)
+        core.tick(t)
+        path.append(core.robot.state().tool_position_m)
+    return seq, np.asarray(path)
+
+
+def test_disengaged_samples_hold_the_robot_and_engaged_ones_resume_without_a_jump() -> None:
+    """Issue finding: samples with engaged = false moved the robot 0.112 m. The operator in
+    ALARM sends every sample disengaged, so this also holds the robot then."""
+    net, core = make(0.0, robot={"controller_hz": 250.0})
+    pub = net.node("op").publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)  # type: ignore[attr-defined]
+    tag = session_tag(SESSION)
+    seq, _ = _drive(core, net, pub, tag, 0, 0, 500, (0.40, 0.0, 0.25))
+    start = np.array(core.robot.state().tool_position_m)
+    # disengaged: the operator's target is 10 cm away, the robot must not go there
+    seq, path = _drive(core, net, pub, tag, seq, 500, 1000, (0.40, 0.10, 0.25), engaged=False)
+    assert core.holding and core.counters["disengaged_holds"] == 1
+    assert float(np.max(np.linalg.norm(path - start, axis=1))) < 1e-3
+    assert core.stats()["watchdog"]["hold_reasons"] == ["disengaged"]
+    # engaged again: it follows, no command step above the rate limit
+    core.max_command_step_m = 0.0
+    seq, path = _drive(core, net, pub, tag, seq, 1500, 1000, (0.40, 0.10, 0.25))
+    assert not core.holding
+    dt_s = core.robot.control_period_ns / 1e9
+    assert core.max_command_step_m <= core.config.max_speed_m_s * dt_s + 1e-9
+    assert np.linalg.norm(path[-1] - [0.40, 0.10, 0.25]) < 1e-3
+    core.close()
+
+
+def test_the_tools_measured_speed_stays_within_the_cap() -> None:
+    """Issue finding: the tool reached 0.32 m/s toward one far target (only the command was
+    limited). Measured here as the tool's own 1 kHz displacement, toward far targets."""
+    net, core = make(0.0, robot={"controller_hz": 250.0})
+    pub = net.node("op").publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)  # type: ignore[attr-defined]
+    tag = session_tag(SESSION)
+    seq, path = _drive(core, net, pub, tag, 0, 0, 1500, (0.40, 0.20, 0.15))
+    seq, path2 = _drive(core, net, pub, tag, seq, 1500, 2500, (0.30, -0.20, 0.30))
+    both = np.concatenate([path, path2])
+    speed = np.linalg.norm(np.diff(both, axis=0), axis=1) / 1e-3
+    cap = min(core.config.max_speed_m_s, core.config.monitor.max_speed_m_s)
+    assert float(speed.max()) <= cap * 1.01, float(speed.max())
+    assert float(speed.max()) > 0.5 * cap  # it did move fast: the cap, not a stall
+    assert np.linalg.norm(both[-1] - [0.30, -0.20, 0.30]) < 0.02
     core.close()
