@@ -48,9 +48,10 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
+from functools import partial
 from typing import Literal, Protocol
 
 import fcl
@@ -58,8 +59,11 @@ import numpy as np
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, model_validator
+from scipy.linalg import lapack
 from scipy.spatial.transform import Rotation
 
+from remote_daemon.arm import ArmKinematics
+from shared import quat as qt
 from shared.config import Frozen
 from shared.errors import ConfigError, SceneError
 
@@ -195,7 +199,13 @@ class MonitorConfig(Frozen):
 
 
 class Kinematics(Protocol):
-    """What the monitor needs from an arm (remote_daemon.arm.ArmKinematics satisfies it)."""
+    """What the monitor needs from an arm (remote_daemon.arm.ArmKinematics satisfies it).
+
+    Optional, for speed: ``fk(q) -> (position, quaternion)`` of the point whose Jacobian
+    ``jacobian(q)`` is; with it, the monitor derives point Jacobians from the tool Jacobian
+    instead of asking ``point_jacobian`` for each (see ``_PointKinematics``). The bodies'
+    ``obj`` are moved by ``link_collision_objects`` and must keep their identity between calls
+    for the monitor's memory of far pairs to apply (a new object is simply measured afresh)."""
 
     n_dof: int
 
@@ -230,8 +240,15 @@ class Obstacle:
     """A collision object of the scene (or a restricted zone), in the world frame.
 
     Build with :meth:`box`, :meth:`sphere`, :meth:`cylinder`, :meth:`capsule` or :meth:`mesh`;
-    move with :meth:`move`. ``normal_at`` gives the outward surface normal nearest to a point
-    (used when FCL's nearest points coincide)."""
+    move with :meth:`move` (which bumps ``version``, so the monitor knows to refresh what it
+    caches about the obstacle). ``normal_at`` gives the outward surface normal nearest to a
+    point (used when FCL's nearest points coincide).
+
+    ``bound_center``/``bound_half``/``bound_inflate`` describe, in the obstacle's own frame, a
+    box (centre, half extents) grown by a radius that contains the shape: the shape itself for
+    a box, a point or segment grown by the radius for a sphere or capsule, the local bounding
+    box of the vertices otherwise. The monitor's broad phase measures robot bounding spheres
+    against it."""
 
     name: str
     kind: ZoneShape
@@ -244,9 +261,25 @@ class Obstacle:
     aabb_lo: Vec = field(init=False)
     aabb_hi: Vec = field(init=False)
     trimesh_: trimesh.Trimesh | None = None
+    version: int = field(init=False, default=0)
+    bound_center: Vec = field(init=False)
+    bound_half: Vec = field(init=False)
+    bound_inflate: float = field(init=False, default=0.0)
 
     def __post_init__(self) -> None:
         self.obj = fcl.CollisionObject(self.geometry)
+        if self.kind == "box":
+            self.bound_center, self.bound_half = np.zeros(3), np.array(self.dims, dtype=float)
+        elif self.kind == "sphere":
+            self.bound_center, self.bound_half = np.zeros(3), np.zeros(3)
+            self.bound_inflate = float(self.dims[0])
+        elif self.kind == "capsule":
+            self.bound_center = np.zeros(3)
+            self.bound_half = np.array([0.0, 0.0, float(self.dims[1])])
+            self.bound_inflate = float(self.dims[0])
+        else:
+            lo, hi = self.local_verts.min(axis=0), self.local_verts.max(axis=0)
+            self.bound_center, self.bound_half = (lo + hi) / 2.0, (hi - lo) / 2.0
         self.move(self.pos, Rotation.from_matrix(self.rot).as_quat())
 
     @classmethod
@@ -357,6 +390,7 @@ class Obstacle:
         self.obj.setTransform(fcl.Transform(self.rot, self.pos))
         world = self.local_verts @ self.rot.T + self.pos
         self.aabb_lo, self.aabb_hi = world.min(axis=0), world.max(axis=0)
+        self.version += 1
 
     def contains(self, point: ArrayLike) -> bool:
         """Whether a world point lies inside the (closed) shape."""
@@ -374,7 +408,7 @@ class Obstacle:
             return bool(np.linalg.norm(local - np.array([0, 0, z])) <= self.dims[0])
         if self.trimesh_ is None:
             return False
-        return bool(self.trimesh_.contains(local[None, :])[0])
+        return _winding_number(self.trimesh_.triangles, local) > 0.5
 
     def normal_at(self, point: ArrayLike) -> Vec:
         """Outward unit normal of the surface part nearest to the world ``point``."""
@@ -396,8 +430,11 @@ class Obstacle:
             else:
                 n = radial
         elif self.trimesh_ is not None:
-            _, _, tri = trimesh.proximity.closest_point(self.trimesh_, local[None, :])
-            n = np.asarray(self.trimesh_.face_normals[int(tri[0])], dtype=float)
+            # brute force over the faces (trimesh.proximity needs rtree, not a dependency)
+            tris = self.trimesh_.triangles
+            near = trimesh.triangles.closest_point(tris, np.broadcast_to(local, (len(tris), 3)))
+            k = int(np.argmin(((near - local) ** 2).sum(axis=1)))
+            n = np.asarray(self.trimesh_.face_normals[k], dtype=float)
         norm = float(np.linalg.norm(n))
         if norm < 1e-12:
             n, norm = np.array([0.0, 0.0, 1.0]), 1.0
@@ -409,10 +446,28 @@ class Obstacle:
         return float(np.linalg.norm(gap))
 
 
+def _winding_number(triangles: NDArray[np.float64], point: Vec) -> float:
+    """|Generalised winding number| of a closed triangle mesh about ``point`` (≈1 inside,
+    ≈0 outside; van Oosterom–Strackee solid angles). trimesh's ``contains`` needs rtree,
+    which is not a dependency."""
+    tri = triangles - point
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    la, lb, lc = (np.sqrt((v * v).sum(axis=1)) for v in (a, b, c))
+    det = (a * np.cross(b, c)).sum(axis=1)
+    div = (
+        la * lb * lc
+        + (a * b).sum(axis=1) * lc
+        + (a * c).sum(axis=1) * lb
+        + (b * c).sum(axis=1) * la
+    )
+    return float(abs(np.arctan2(det, div).sum()) / (2.0 * math.pi))
+
+
 def _pose(pos: ArrayLike, quat: ArrayLike) -> tuple[Vec, Vec]:
-    return np.asarray(pos, dtype=float).reshape(3).copy(), Rotation.from_quat(
-        np.asarray(quat, dtype=float)
-    ).as_matrix()
+    """(position, rotation matrix); the quaternion is normalised as scipy's from_quat does,
+    without scipy's ~10 µs construction (moving obstacles are moved every world step)."""
+    q = np.asarray(quat, dtype=float).reshape(4)
+    return np.asarray(pos, dtype=float).reshape(3).copy(), qt.matrix(qt.normalize(q))
 
 
 # ----------------------------------------------------------------------------- results
@@ -461,11 +516,203 @@ class _Constraint:
     allowed_m_s: float  # ≥ 0
 
 
+# ----------------------------------------------------------------------------- kinematics
+
+
+def _abs_det_of(jac: NDArray[np.float64]) -> float:
+    """|det J| for a square Jacobian, else √det(J·Jᵀ) (ArmKinematics.abs_det's formula)."""
+    if jac.shape[0] == jac.shape[1]:
+        return float(abs(np.linalg.det(jac)))
+    return float(np.sqrt(max(np.linalg.det(jac @ jac.T), 0.0)))
+
+
+class _Tick:
+    """What one update shares between its mechanisms: q, the tool Jacobian J and the capped
+    twist; J⁺ (damped) and q̇ = J⁺·twist are computed on first use (free motion far from
+    obstacles and singularities needs neither)."""
+
+    __slots__ = ("_damping", "_jpinv", "_qdot", "jac", "q", "twist")
+
+    def __init__(
+        self, q: Vec, jac: NDArray[np.float64], twist: Vec, damping: NDArray[np.float64]
+    ) -> None:
+        """``damping``: λ²·I (6×6; rebuilt for another row count from its first element)."""
+        self.q, self.jac, self.twist, self._damping = q, jac, twist, damping
+        self._jpinv: NDArray[np.float64] | None = None
+        self._qdot: Vec | None = None
+
+    @property
+    def jpinv(self) -> NDArray[np.float64]:
+        """n×6 damped pseudo-inverse J⁺ = Jᵀ(J·Jᵀ + λ²I)⁻¹ (joint rates of a tool twist)."""
+        if self._jpinv is None:
+            jac = self.jac
+            gram = jac @ jac.T
+            if self._damping.shape != gram.shape:
+                self._damping = self._damping[0, 0] * np.eye(gram.shape[0])
+            gram += self._damping
+            # (J·Jᵀ + λ²I)⁻¹·J by Cholesky (LAPACK dposv: ~1 µs, numpy's inv ~8 µs); the
+            # matrix is symmetric, so J⁺ is the transpose. Not positive definite (λ = 0 at a
+            # singularity): numpy's inverse, as before.
+            _, solved, info = lapack.dposv(gram, jac)
+            self._jpinv = solved.T if info == 0 else jac.T @ np.linalg.inv(gram)
+        return self._jpinv
+
+    @property
+    def qdot(self) -> Vec:
+        if self._qdot is None:
+            self._qdot = self.jpinv @ self.twist
+        return self._qdot
+
+
+class _PointKinematics:
+    """Velocities of points on robot bodies under one tick's joint rates q̇ (and the
+    Jacobians behind them), with as few arm calls as possible.
+
+    Column by column, the linear Jacobian of a point p on a link is
+    J_lin(p) = J_lin(p_ref) + J_ang × (p − p_ref) (a joint turns every point of a link it moves
+    about the same axis), so one 6×n reference Jacobian of a link serves every point on it.
+    When the arm has ``fk`` (ArmKinematics: the tool point, where ``jacobian`` is taken), the
+    reference of a link whose moving joints all move the tool too is the tool Jacobian with the
+    other joints' columns zeroed: no arm call at all. Which joints move a link is read once,
+    from the zero columns of one ``point_jacobian``. Any other arm or link asks
+    ``point_jacobian`` at every point, as the monitor always did. (PyBullet's own numbers
+    agree to ~1e-8: its Jacobian at ``fk``'s point differs that much from its tool Jacobian.)
+    """
+
+    def __init__(self, arm: Kinematics) -> None:
+        self.arm = arm
+        fk = getattr(arm, "fk", None)
+        self._fk = fk if callable(fk) else None
+        self._masks: dict[int, NDArray[np.float64] | None] = {}  # None: ask point_jacobian
+        self._tool_moved_by: NDArray[np.bool_] | None = None
+        self._tick: _Tick | None = None
+        self._tool: tuple[float, float, float] | None = None
+        self._velocities: dict[int, tuple[float, ...]] = {}
+
+    def begin(self, tick: _Tick) -> None:
+        """Start a tick: its q, tool Jacobian and (on first use) q̇."""
+        self._tick, self._tool = tick, None
+        self._velocities.clear()
+
+    def _mask(self, tick: _Tick, link: int, point: Vec) -> NDArray[np.float64] | None:
+        if link in self._masks:
+            return self._masks[link]
+        mask: NDArray[np.float64] | None = None
+        jac = tick.jac
+        if self._fk is not None and jac.ndim == 2 and jac.shape[0] == 6:
+            if self._tool_moved_by is None:
+                self._tool_moved_by = np.any(jac != 0.0, axis=0)
+            moved_by = np.any(self.arm.point_jacobian(tick.q, link, point) != 0.0, axis=0)
+            if moved_by.shape == self._tool_moved_by.shape and not np.any(
+                moved_by & ~self._tool_moved_by
+            ):
+                mask = moved_by.astype(float)
+        self._masks[link] = mask
+        return mask
+
+    def at(self, link: int, point: Vec) -> _PointJacobian:
+        """The Jacobian of a point on ``link`` and its velocity under the tick's q̇."""
+        tick = self._tick
+        if tick is None:
+            raise RuntimeError("_PointKinematics.at before begin")
+        mask = self._mask(tick, link, point)
+        if mask is None:
+            jp = self.arm.point_jacobian(tick.q, link, point)
+            vx, vy, vz = (jp[:3] @ tick.qdot).tolist()
+            return jp, None, 0.0, 0.0, 0.0, vx, vy, vz
+        vel = self._velocities.get(link)
+        if vel is None:  # (linear velocity at the tool point, angular velocity) of the link
+            vel = tuple((tick.jac @ (mask * tick.qdot)).tolist())
+            self._velocities[link] = vel
+        ux, uy, uz, wx, wy, wz = vel
+        if self._tool is None:
+            assert self._fk is not None  # a mask is only made when fk exists
+            pos = self._fk(tick.q)[0]
+            self._tool = (float(pos[0]), float(pos[1]), float(pos[2]))
+        tx, ty, tz = self._tool
+        rx, ry, rz = float(point[0]) - tx, float(point[1]) - ty, float(point[2]) - tz
+        return (
+            tick.jac,
+            mask,
+            rx,
+            ry,
+            rz,
+            ux + (wy * rz - wz * ry),
+            uy + (wz * rx - wx * rz),
+            uz + (wx * ry - wy * rx),
+        )
+
+
+# (J_ref 6×n, column mask or None, r = point − reference point, v = J_lin(point)·q̇):
+# column by column J_lin(point) = mask·(J_ref,lin + J_ref,ang × r)
+_PointJacobian = tuple[
+    NDArray[np.float64], NDArray[np.float64] | None, float, float, float, float, float, float
+]
+
+
 # ----------------------------------------------------------------------------- monitor
 
 
+@dataclass(frozen=True)
+class _Bounds:
+    """The targets' bounding boxes for the broad phase, stacked: for target t, rotation R_t,
+    box centre m_t and half extents h_t in its own frame, grown by ``inflate[t]``."""
+
+    rot_cols: NDArray[np.float64]  # 3×3T, [R₁ R₂ …]: c·rot_cols gives every R_tᵀc
+    offset: NDArray[np.float64]  # T×3, R_tᵀp_t + m_t
+    half: NDArray[np.float64]  # T×3
+    inflate: NDArray[np.float64]  # T
+
+    @classmethod
+    def of(cls, obstacles: Sequence[Obstacle]) -> _Bounds:
+        rot = np.array([o.rot for o in obstacles], dtype=float).reshape(-1, 3, 3)
+        pos = np.array([o.pos for o in obstacles], dtype=float).reshape(-1, 3)
+        centre = np.array([o.bound_center for o in obstacles], dtype=float).reshape(-1, 3)
+        return cls(
+            rot_cols=np.concatenate(list(rot), axis=1) if len(rot) else np.zeros((3, 0)),
+            offset=np.einsum("tj,tji->ti", pos, rot) + centre,
+            half=np.array([o.bound_half for o in obstacles], dtype=float).reshape(-1, 3),
+            inflate=np.array([o.bound_inflate for o in obstacles], dtype=float),
+        )
+
+
+@dataclass(frozen=True)
+class _NearPair:
+    """A body/target pair within the culling range, as FCL measured it at one q."""
+
+    body: str
+    link: int
+    obstacle: Obstacle
+    zone: ZoneConfig | None
+    distance_m: float
+    point: Vec  # nearest point on the body
+    normal: tuple[float, float, float]  # unit, from the obstacle towards the body
+    inside: bool  # a zone's allowed body inside it
+
+
+@dataclass
+class _FarPair:
+    """A body/obstacle pair last found beyond the culling range, with the body's pose then."""
+
+    distance_m: float
+    center: tuple[float, float, float]
+    quat: tuple[float, ...]  # the body's orientation (FCL's quaternion order)
+    obj: fcl.CollisionObject
+    version: int
+
+
 class StateMonitor:
-    """Pure continuous state monitor (see the module docstring)."""
+    """Pure continuous state monitor (see the module docstring).
+
+    Per update, the link–obstacle distances cost: one vectorised broad phase (every body's
+    bounding sphere against every obstacle's local bounding box, see
+    :attr:`Obstacle.bound_center`), then FCL only for pairs the broad phase cannot rule out;
+    a pair that FCL found beyond the culling range is skipped while the body cannot have moved
+    close enough since (the distance drops by at most the motion of the body's points, bounded
+    by its centre's displacement plus its radius times its rotation's chord). Jacobian work is
+    done only for pairs within the culling range, and without an arm call per pair (see
+    ``_PointKinematics``). While q and the obstacles stay exactly as they are, nothing is
+    measured again."""
 
     def __init__(self, arm: Kinematics, config: MonitorConfig | None = None) -> None:
         self.arm = arm
@@ -476,6 +723,22 @@ class StateMonitor:
         self._zones: list[tuple[ZoneConfig, Obstacle]] = [
             (z, Obstacle.from_zone(z)) for z in self.config.zones
         ]
+        cfg = self.config
+        self._cull_m = th_dist(cfg.max_speed_m_s, cfg.th_dist_coeffs) + cfg.cull_margin_m
+        self._request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+        self._det_from_jacobian = type(arm).abs_det is ArmKinematics.abs_det
+        self._points = _PointKinematics(arm)
+        self._damping = cfg.dls_damping**2 * np.eye(6)  # λ²·I of J⁺
+        self._targets: list[tuple[Obstacle, ZoneConfig | None]] = []
+        self._bounds_key: tuple[int, ...] | None = None
+        self._bounds: _Bounds | None = None
+        self._radii: list[float] = []
+        self._reach2: NDArray[np.float64] = np.zeros((0, 0))
+        self._far: dict[int, _FarPair] = {}
+        self._far_shape = (0, 0)
+        self._near_key: tuple[bytes, tuple[int, ...]] | None = None
+        self._near: list[_NearPair] = []
+        self._rebuild_targets()
 
     # ----------------------------------------------------------- run-time settings
 
@@ -494,6 +757,7 @@ class StateMonitor:
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """The scene's collision objects (moved in place by the caller as the scene moves)."""
         self._obstacles = list(obstacles)
+        self._rebuild_targets()
 
     @property
     def obstacles(self) -> tuple[Obstacle, ...]:
@@ -501,17 +765,44 @@ class StateMonitor:
 
     # ----------------------------------------------------------- helpers
 
-    def _qdot_map(self, jac: NDArray[np.float64]) -> NDArray[np.float64]:
-        """n×6 damped pseudo-inverse J⁺ (joint rates of a tool twist)."""
-        lam2 = self.config.dls_damping**2
-        return jac.T @ np.linalg.inv(jac @ jac.T + lam2 * np.eye(jac.shape[0]))
+    def _rebuild_targets(self) -> None:
+        cfg = self.config
+        targets: list[tuple[Obstacle, ZoneConfig | None]] = []
+        if cfg.collision_enabled:
+            targets += [(o, None) for o in self._obstacles]
+        if cfg.zones_enabled:
+            targets += [(o, z) for z, o in self._zones]
+        self._targets = targets
+        self._bounds_key, self._bounds = None, None
+        self._far.clear()
+        self._near_key = None
 
-    def _det_after(self, q: Vec, jpinv: NDArray[np.float64], twist: Vec, dt_s: float) -> float:
-        return self.arm.abs_det(q + jpinv @ twist * dt_s)
+    def _target_bounds(self) -> _Bounds:
+        """The targets' broad-phase data, rebuilt only when one of them has moved."""
+        key = tuple(o.version for o, _ in self._targets)
+        if self._bounds is None or key != self._bounds_key:
+            self._bounds = _Bounds.of([o for o, _ in self._targets])
+            self._bounds_key = key
+            self._radii = []
+        return self._bounds
+
+    def _abs_det(self, q: Vec, jac: NDArray[np.float64]) -> float:
+        if self._det_from_jacobian:
+            return _abs_det_of(jac)  # the same number, without a second Jacobian
+        return self.arm.abs_det(q)
+
+    def _det_after(self, tick: _Tick, twist: Vec, dt_s: float, memo: dict[bytes, float]) -> float:
+        key = twist.tobytes()
+        after = memo.get(key)
+        if after is None:
+            after = self.arm.abs_det(tick.q + tick.jpinv @ twist * dt_s)
+            memo[key] = after
+        return after
 
     def _speed(self, twist: Vec) -> float:
-        lin = float(np.linalg.norm(twist[:3]))
-        ang = float(np.linalg.norm(twist[3:])) * self.config.angular_length_m
+        vx, vy, vz, wx, wy, wz = twist.tolist()
+        lin = math.sqrt(vx * vx + vy * vy + vz * vz)
+        ang = math.sqrt(wx * wx + wy * wy + wz * wz) * self.config.angular_length_m
         return math.hypot(lin, ang)
 
     # ----------------------------------------------------------- main entry
@@ -522,11 +813,12 @@ class StateMonitor:
         qv = np.asarray(q, dtype=float).reshape(-1)
         cmd = np.asarray(twist, dtype=float).reshape(-1)
         jac = self.arm.jacobian(qv)
-        det = self.arm.abs_det(qv)
+        det = self._abs_det(qv, jac)
+        values = cmd.tolist()
         if (
             cmd.shape != (6,)
-            or not np.all(np.isfinite(cmd))
-            or not np.all(np.isfinite(qv))
+            or not all(map(math.isfinite, values))
+            or not all(map(math.isfinite, qv.tolist()))
             or dt_s <= 0
         ):
             return self._finish(
@@ -539,29 +831,24 @@ class StateMonitor:
         # 1. speed cap
         capped = cmd.copy()
         if cfg.speed_limit_enabled:
-            lin = float(np.linalg.norm(capped[:3]))
+            vx, vy, vz, wx, wy, wz = values
+            lin = math.sqrt(vx * vx + vy * vy + vz * vz)
             if lin > self._speed_limit_m_s:
                 capped[:3] *= self._speed_limit_m_s / lin
                 codes.add(StatusCode.SPEED_LIMITED)
-            ang = float(np.linalg.norm(capped[3:]))
+            ang = math.sqrt(wx * wx + wy * wy + wz * wz)
             if ang > cfg.max_angular_rad_s:
                 capped[3:] *= cfg.max_angular_rad_s / ang
                 codes.add(StatusCode.SPEED_LIMITED)
-        jpinv = self._qdot_map(jac)
+        tick = _Tick(qv, jac, capped, self._damping)
         candidates = [capped]
 
-        # 2. singularity
-        if cfg.singularity_enabled:
-            sing = self._singularity(qv, jpinv, capped, det, dt_s, codes)
-            if sing is not None:
-                candidates.append(sing)
-
-        # 3./4. collision and zones
+        # 3./4. collision and zones (first: the singularity predictions move the arm's state)
         constraints: list[_Constraint] = []
         caps: list[float] = []
         proximities: list[Proximity] = []
-        if cfg.collision_enabled or (cfg.zones_enabled and self._zones):
-            constraints, caps, proximities = self._proximity(qv, jpinv, capped, dt_s, codes)
+        if self._targets:
+            constraints, caps, proximities = self._proximity(tick, dt_s, codes)
             if constraints:
                 projected, ok = _project(capped, constraints)
                 candidates.append(projected if ok else np.zeros(6))
@@ -569,20 +856,27 @@ class StateMonitor:
                     codes.add(StatusCode.HALT_FOR_COLLISION)
             if caps:
                 cap = min(caps)
-                lin = float(np.linalg.norm(capped[:3]))
+                lin = _norm3(capped)
                 if lin > cap:
                     zone = capped.copy()
                     zone[:3] *= cap / lin
                     candidates.append(zone)
 
-        out = _axis_min(capped, candidates)
+        # 2. singularity
+        det_memo: dict[bytes, float] = {}
+        if cfg.singularity_enabled:
+            sing = self._singularity(tick, det, dt_s, codes, det_memo)
+            if sing is not None:
+                candidates.append(sing)
+
+        out = _axis_min(capped, candidates) if len(candidates) > 1 else capped
         if constraints:
             out, ok = _project(out, constraints)
             if not ok:
                 out = np.zeros(6)
                 codes.add(StatusCode.HALT_FOR_COLLISION)
         if cfg.singularity_enabled and det < cfg.th_det and np.any(out != 0.0):
-            after = self._det_after(qv, jpinv, out, dt_s)
+            after = self._det_after(tick, out, dt_s, det_memo)
             if after < det and after < cfg.det_stop:
                 out = np.zeros(6)
                 codes.add(StatusCode.HALT_FOR_SINGULARITY)
@@ -605,36 +899,36 @@ class StateMonitor:
         ordered = tuple(sorted(codes)) or (StatusCode.NO_WARNING,)
         for code in ordered:
             self.counts[code] += 1
-        vin = float(np.linalg.norm(cmd[:3])) if cmd.shape == (6,) else 0.0
-        scale = float(np.linalg.norm(out[:3])) / vin if vin > 0 else 1.0
+        vin = _norm3(cmd) if cmd.shape == (6,) else 0.0
+        scale = _norm3(out) / vin if vin > 0 else 1.0
         return MonitorResult(out, ordered, dmin, nearest, det, scale, proximities)
 
     # ----------------------------------------------------------- mechanisms
 
     def _singularity(
         self,
-        q: Vec,
-        jpinv: NDArray[np.float64],
-        twist: Vec,
+        tick: _Tick,
         det: float,
         dt_s: float,
         codes: set[StatusCode],
+        memo: dict[bytes, float],
     ) -> Vec | None:
         cfg = self.config
+        twist = tick.twist
         if det >= cfg.th_det or not np.any(twist != 0.0):
             return None
-        qdot = jpinv @ twist
-        norm = float(np.linalg.norm(qdot))
+        qdot = tick.qdot
+        norm = float(np.sqrt(qdot @ qdot))
         if norm == 0.0:
             return None
         # direction test with a small probe step (the full step can jump across a narrow dip)
-        probe = self.arm.abs_det(q + qdot * (min(norm * dt_s, 1e-4) / norm))
-        if probe >= det and self._det_after(q, jpinv, twist, dt_s) >= det:
+        probe = self.arm.abs_det(tick.q + qdot * (min(norm * dt_s, 1e-4) / norm))
+        if probe >= det and self._det_after(tick, twist, dt_s, memo) >= det:
             return None  # moving away from the singularity is never slowed
         speed = self._speed(twist)
         allowed = sigmoid_speed(speed, det, cfg.th_det, cfg.v_min_m_s)
         scaled = twist * (allowed / speed) if speed > 0 else twist
-        after_scaled = self._det_after(q, jpinv, scaled, dt_s)
+        after_scaled = self._det_after(tick, scaled, dt_s, memo)
         if after_scaled < cfg.det_stop:
             codes.add(StatusCode.HALT_FOR_SINGULARITY)
             return np.zeros(6)
@@ -642,67 +936,144 @@ class StateMonitor:
             codes.add(StatusCode.DECELERATE_FOR_SINGULARITY)
         return scaled
 
+    def _candidate_pairs(self, bodies: Sequence[_BodyLike]) -> list[int]:
+        """Indices b·T + t of the (body, target) pairs the broad phase cannot rule out: the
+        distance from the body's bounding-sphere centre to the target's bounding box (in the
+        target's frame), less both radii, is a lower bound on their distance."""
+        bounds = self._target_bounds()
+        radii = [b.radius_m for b in bodies]
+        if radii != self._radii:
+            # squared (cull + inflate + radius): the comparison needs no square root
+            reach = self._cull_m + 1e-9 + bounds.inflate[None, :] + np.array(radii, float)[:, None]
+            self._radii, self._reach2 = radii, reach * reach
+        centers = np.array([b.center for b in bodies], dtype=float).reshape(-1, 3)
+        # every centre in every target's frame at once: c·[R₁ R₂ …] − (Rᵀp + m)
+        local = (centers @ bounds.rot_cols).reshape(len(bodies), -1, 3) - bounds.offset
+        gap = np.maximum(np.abs(local) - bounds.half, 0.0)
+        near = ((gap * gap).sum(axis=2) <= self._reach2).ravel().tolist()
+        return [k for k, flag in enumerate(near) if flag]
+
+    def _still_far(self, k: int, body: _BodyLike, obstacle: Obstacle) -> bool:
+        """Whether pair ``k``, found beyond the culling range before, is provably still there:
+        no point of the body has moved by more than |Δcentre| + radius·‖ΔR‖₂ since (the
+        distance falls by at most that)."""
+        far = self._far.get(k)
+        if far is None or far.obj is not body.obj or far.version != obstacle.version:
+            return False
+        c = body.center
+        dx, dy, dz = (
+            float(c[0]) - far.center[0],
+            float(c[1]) - far.center[1],
+            float(c[2]) - far.center[2],
+        )
+        a, b, c, d = body.obj.getQuatRotation().tolist()
+        e, f, g, h = far.quat
+        # ‖R − R₀‖₂ = 2·sin(θ/2), and cos(θ/2) = |q·q₀| for unit quaternions
+        cos_half = min(abs(a * e + b * f + c * g + d * h), 1.0)
+        chord = 2.0 * math.sqrt(1.0 - cos_half * cos_half)
+        moved = math.sqrt(dx * dx + dy * dy + dz * dz) + float(body.radius_m) * chord
+        return far.distance_m - moved - 1e-7 > self._cull_m  # 1e-7: rounding of the chord
+
+    def _near_pairs(self, q: Vec) -> list[_NearPair]:
+        """Every (body, target) pair within the culling range at ``q``, with FCL's distance,
+        nearest point and normal. Kept while q and every target stay exactly as they are (a
+        robot holding still costs no collision query at all)."""
+        key = (q.tobytes(), tuple(o.version for o, _ in self._targets))
+        if key == self._near_key:
+            return self._near
+        cull = self._cull_m
+        targets = self._targets
+        bodies = self.arm.link_collision_objects(q)
+        n_targets = len(targets)
+        if (len(bodies), n_targets) != self._far_shape:
+            self._far.clear()
+            self._far_shape = (len(bodies), n_targets)
+        request = self._request
+        near: list[_NearPair] = []
+        for k in self._candidate_pairs(bodies):
+            b, t = divmod(k, n_targets)
+            body = bodies[b]
+            obstacle, zone = targets[t]
+            if k in self._far and self._still_far(k, body, obstacle):
+                continue
+            result = fcl.DistanceResult()
+            dist = float(fcl.distance(body.obj, obstacle.obj, request, result))
+            if dist > cull:
+                c = body.center
+                self._far[k] = _FarPair(
+                    dist,
+                    (float(c[0]), float(c[1]), float(c[2])),
+                    tuple(body.obj.getQuatRotation().tolist()),
+                    body.obj,
+                    obstacle.version,
+                )
+                continue
+            self._far.pop(k, None)
+            pb, po = result.nearest_points
+            bx, by, bz = float(pb[0]), float(pb[1]), float(pb[2])
+            gx, gy, gz = bx - float(po[0]), by - float(po[1]), bz - float(po[2])
+            gap = math.sqrt(gx * gx + gy * gy + gz * gz)
+            p_body = np.array((bx, by, bz))
+            if dist > 1e-6 and gap > 1e-9:
+                normal = (gx / gap, gy / gap, gz / gap)
+            else:
+                nx, ny, nz = obstacle.normal_at(p_body).tolist()
+                normal = (nx, ny, nz)
+            inside = False
+            if zone is not None and body.name in zone.allowed:
+                inside = dist <= 0.0 or obstacle.contains(body.center)
+            near.append(
+                _NearPair(body.name, body.link, obstacle, zone, dist, p_body, normal, inside)
+            )
+        self._near_key, self._near = key, near
+        return near
+
     def _proximity(
-        self, q: Vec, jpinv: NDArray[np.float64], twist: Vec, dt_s: float, codes: set[StatusCode]
+        self, tick: _Tick, dt_s: float, codes: set[StatusCode]
     ) -> tuple[list[_Constraint], list[float], list[Proximity]]:
         cfg = self.config
-        cull = th_dist(self.config.max_speed_m_s, cfg.th_dist_coeffs) + cfg.cull_margin_m
-        targets: list[tuple[Obstacle, ZoneConfig | None]] = []
-        if cfg.collision_enabled:
-            targets += [(o, None) for o in self._obstacles]
-        if cfg.zones_enabled:
-            targets += [(o, z) for z, o in self._zones]
         constraints: list[_Constraint] = []
         caps: list[float] = []
         proximities: list[Proximity] = []
-        request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
-        for body in self.arm.link_collision_objects(q):
-            for obstacle, zone in targets:
-                if obstacle.aabb_distance(body.center) - body.radius_m > cull:
-                    continue
-                result = fcl.DistanceResult()
-                dist = float(fcl.distance(body.obj, obstacle.obj, request, result))
-                p_body = np.asarray(result.nearest_points[0], dtype=float)
-                p_obs = np.asarray(result.nearest_points[1], dtype=float)
-                gap = p_body - p_obs
-                if dist > 1e-6 and np.linalg.norm(gap) > 1e-9:
-                    normal = gap / np.linalg.norm(gap)
-                else:
-                    normal = obstacle.normal_at(p_body)
-                jp = self.arm.point_jacobian(q, body.link, p_body)[:3] @ jpinv  # 3×6
-                g = -(jp.T @ normal)
-                approach = float(g @ twist)
-                proximities.append(
-                    Proximity(body.name, obstacle.name, dist, normal, p_body, approach)
+        near = self._near_pairs(tick.q)
+        if not near:
+            return constraints, caps, proximities
+        points = self._points
+        points.begin(tick)
+        for pair in near:
+            dist, p_body, obstacle, zone = pair.distance_m, pair.point, pair.obstacle, pair.zone
+            nx, ny, nz = pair.normal
+            jref, mask, rx, ry, rz, vx, vy, vz = points.at(pair.link, p_body)
+            approach = -(nx * vx + ny * vy + nz * vz)
+            proximities.append(
+                Proximity(
+                    pair.body, obstacle.name, dist, np.array(pair.normal), p_body.copy(), approach
                 )
-                if zone is not None and body.name in zone.allowed:
-                    inside = dist <= 0.0 or obstacle.contains(body.center)
-                    self._zone_rule(
-                        zone,
-                        inside,
-                        dist,
-                        approach,
-                        float(np.linalg.norm(jp @ twist)),
-                        g,
-                        constraints,
-                        caps,
-                        codes,
-                    )
-                    continue
-                if approach <= 0.0 or float(g @ g) < 1e-12:
-                    continue
-                speed_pt = float(np.linalg.norm(jp @ twist))
-                threshold = th_dist(speed_pt, cfg.th_dist_coeffs)
-                allowed = approach
-                if dist < threshold:
-                    allowed = min(approach, sigmoid_speed(approach, dist, threshold, cfg.v_min_m_s))
-                if dist - allowed * dt_s < cfg.d_stop_m:
-                    allowed = 0.0
-                    codes.add(StatusCode.HALT_FOR_COLLISION)
-                elif allowed < approach:
-                    codes.add(StatusCode.DECELERATE_FOR_COLLISION)
-                if allowed < approach:
-                    constraints.append(_Constraint(g, allowed))
+            )
+            speed_pt = math.sqrt(vx * vx + vy * vy + vz * vz)
+            if zone is not None and pair.body in zone.allowed:
+                g_of = partial(_approach_row, jref, mask, (rx, ry, rz), pair.normal, tick)
+                self._zone_rule(
+                    zone, pair.inside, dist, approach, speed_pt, g_of, constraints, caps, codes
+                )
+                continue
+            if approach <= 0.0:
+                continue
+            threshold = th_dist(speed_pt, cfg.th_dist_coeffs)
+            allowed = approach
+            if dist < threshold:
+                allowed = min(approach, sigmoid_speed(approach, dist, threshold, cfg.v_min_m_s))
+            halt = dist - allowed * dt_s < cfg.d_stop_m
+            if halt:
+                allowed = 0.0
+            if allowed < approach:  # (always when halting: approach > 0)
+                g = _approach_row(jref, mask, (rx, ry, rz), pair.normal, tick)
+                if float(g @ g) < 1e-12:
+                    continue  # the command cannot move this point: nothing to correct
+                codes.add(
+                    StatusCode.HALT_FOR_COLLISION if halt else StatusCode.DECELERATE_FOR_COLLISION
+                )
+                constraints.append(_Constraint(g, allowed))
         return constraints, caps, proximities
 
     def _zone_rule(
@@ -712,7 +1083,7 @@ class StateMonitor:
         dist: float,
         approach: float,
         speed_pt: float,
-        g: Vec,
+        g_of: Callable[[], Vec],
         constraints: list[_Constraint],
         caps: list[float],
         codes: set[StatusCode],
@@ -722,7 +1093,7 @@ class StateMonitor:
             caps.append(zone.v_restricted_m_s)
             codes.add(StatusCode.RESTRICTED_ZONE)
             return
-        if approach <= zone.v_restricted_m_s or float(g @ g) < 1e-12:
+        if approach <= zone.v_restricted_m_s:
             return
         threshold = th_dist(speed_pt, cfg.th_dist_coeffs)
         if dist >= threshold:
@@ -731,8 +1102,36 @@ class StateMonitor:
             sigmoid_speed(approach, dist, threshold, cfg.v_min_m_s), zone.v_restricted_m_s
         )
         if allowed < approach:
+            g = g_of()
+            if float(g @ g) < 1e-12:
+                return
             constraints.append(_Constraint(g, allowed))
             codes.add(StatusCode.RESTRICTED_ZONE)
+
+
+def _approach_row(
+    jac: NDArray[np.float64],
+    mask: NDArray[np.float64] | None,
+    r: tuple[float, float, float],
+    n: tuple[float, float, float],
+    tick: _Tick,
+) -> Vec:
+    """g = −(J_pt,lin·J⁺)ᵀ·n, so that a point's approach speed along −n is g·twist.
+
+    With the point's Jacobian given by a reference, a column mask and an offset r (see
+    _PointKinematics.at), J_pt,linᵀ·n = mask·(J_linᵀ·n + J_angᵀ·(r × n))."""
+    rx, ry, rz = r
+    nx, ny, nz = n
+    w = jac.T @ np.array((nx, ny, nz, ry * nz - rz * ny, rz * nx - rx * nz, rx * ny - ry * nx))
+    if mask is not None:
+        w *= mask
+    return -(tick.jpinv.T @ w)
+
+
+def _norm3(v: Vec) -> float:
+    """‖v[:3]‖ on floats (a numpy norm of a 3-vector costs ~1 µs)."""
+    x, y, z = float(v[0]), float(v[1]), float(v[2])
+    return math.sqrt(x * x + y * y + z * z)
 
 
 def _project(twist: Vec, constraints: Sequence[_Constraint], passes: int = 20) -> tuple[Vec, bool]:

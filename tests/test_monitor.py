@@ -10,15 +10,20 @@ from dataclasses import dataclass
 import fcl
 import numpy as np
 import pytest
+import trimesh
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 from remote_daemon.arm import ArmKinematics
 from remote_daemon.monitor import (
     MonitorConfig,
+    MonitorResult,
     Obstacle,
     StateMonitor,
     StatusCode,
     ZoneConfig,
+    _PointKinematics,
+    _Tick,
     sigmoid_speed,
     th_dist,
 )
@@ -363,3 +368,349 @@ def test_xarm_driven_down_at_a_table_stops_without_contact(xarm: ArmKinematics) 
     assert dmin >= 0.005 - 1e-4
     assert dmin < 0.05  # it came close
     assert m.counts[StatusCode.DECELERATE_FOR_COLLISION] > 0
+
+
+# ----------------------------------------------------------------- fast path vs the exact one
+
+Vec = NDArray[np.float64]
+
+
+def _axis_min_ref(reference: Vec, candidates: list[Vec]) -> Vec:
+    stack = np.vstack(candidates)
+    sign = np.sign(reference)
+    mags = np.where(np.sign(stack) == sign, np.abs(stack), 0.0)
+    return sign * mags.min(axis=0)
+
+
+def _project_ref(twist: Vec, constraints: list[tuple[Vec, float]]) -> tuple[Vec, bool]:
+    out = twist.copy()
+    for _ in range(20):
+        worst = 0.0
+        for g, allowed in constraints:
+            excess = float(g @ out) - allowed
+            if excess > 1e-12:
+                out = out - (excess / float(g @ g)) * g
+                worst = max(worst, excess)
+        if worst <= 1e-9:
+            return out, True
+    return out, all(float(g @ out) - allowed <= 1e-7 for g, allowed in constraints)
+
+
+@dataclass
+class _RefResult:
+    twist: Vec
+    codes: tuple[StatusCode, ...]
+    min_distance_m: float
+    nearest: tuple[str, str] | None
+    abs_det: float
+    proximities: list[tuple[str, str, float, Vec, Vec, float]]
+    qdot_l1: float  # ‖J⁺·twist‖₁ of the capped command
+
+
+def reference_update(
+    arm: ArmKinematics,
+    cfg: MonitorConfig,
+    obstacles: list[Obstacle],
+    zones: list[tuple[ZoneConfig, Obstacle]],
+    q: Vec,
+    twist: Vec,
+    dt_s: float,
+) -> _RefResult:
+    """The monitor's update as it was before its fast proximity path, kept as the exact
+    reference: FCL and ``point_jacobian`` for every body/obstacle pair (no broad phase), numpy
+    3-vectors, J⁺ always. One rule is the documented one rather than the old code's accident:
+    a pair whose exact distance is beyond th_dist(max speed) + cull margin is skipped (the old
+    code skipped it only when its loose AABB test said so)."""
+    jac = arm.jacobian(q)
+    det = arm.abs_det(q)
+    codes: set[StatusCode] = set()
+    capped = twist.copy()
+    lin = float(np.linalg.norm(capped[:3]))
+    if lin > cfg.max_speed_m_s:
+        capped[:3] *= cfg.max_speed_m_s / lin
+        codes.add(StatusCode.SPEED_LIMITED)
+    ang = float(np.linalg.norm(capped[3:]))
+    if ang > cfg.max_angular_rad_s:
+        capped[3:] *= cfg.max_angular_rad_s / ang
+        codes.add(StatusCode.SPEED_LIMITED)
+    jpinv = jac.T @ np.linalg.inv(jac @ jac.T + cfg.dls_damping**2 * np.eye(6))
+
+    def det_after(tw: Vec) -> float:
+        return arm.abs_det(q + jpinv @ tw * dt_s)
+
+    candidates = [capped]
+    # singularity
+    qdot = jpinv @ capped
+    norm = float(np.linalg.norm(qdot))
+    if det < cfg.th_det and np.any(capped != 0.0) and norm > 0.0:
+        probe = arm.abs_det(q + qdot * (min(norm * dt_s, 1e-4) / norm))
+        if not (probe >= det and det_after(capped) >= det):
+            speed = math.hypot(
+                float(np.linalg.norm(capped[:3])),
+                float(np.linalg.norm(capped[3:])) * cfg.angular_length_m,
+            )
+            allowed = sigmoid_speed(speed, det, cfg.th_det, cfg.v_min_m_s)
+            scaled = capped * (allowed / speed)
+            if det_after(scaled) < cfg.det_stop:
+                codes.add(StatusCode.HALT_FOR_SINGULARITY)
+                candidates.append(np.zeros(6))
+            else:
+                if allowed < speed:
+                    codes.add(StatusCode.DECELERATE_FOR_SINGULARITY)
+                candidates.append(scaled)
+    # collision and zones
+    cull = th_dist(cfg.max_speed_m_s, cfg.th_dist_coeffs) + cfg.cull_margin_m
+    targets = [(o, None) for o in obstacles] + [(o, z) for z, o in zones]
+    constraints: list[tuple[Vec, float]] = []
+    caps: list[float] = []
+    proximities: list[tuple[str, str, float, Vec, Vec, float]] = []
+    request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
+    for body in arm.link_collision_objects(q):
+        for obstacle, zone in targets:
+            result = fcl.DistanceResult()
+            dist = float(fcl.distance(body.obj, obstacle.obj, request, result))
+            if dist > cull:
+                continue
+            p_body = np.asarray(result.nearest_points[0], dtype=float)
+            gap = p_body - np.asarray(result.nearest_points[1], dtype=float)
+            if dist > 1e-6 and np.linalg.norm(gap) > 1e-9:
+                normal = gap / np.linalg.norm(gap)
+            else:
+                normal = obstacle.normal_at(p_body)
+            jp = arm.point_jacobian(q, body.link, p_body)[:3] @ jpinv
+            g = -(jp.T @ normal)
+            approach = float(g @ capped)
+            speed_pt = float(np.linalg.norm(jp @ capped))
+            proximities.append((body.name, obstacle.name, dist, normal, p_body, approach))
+            threshold = th_dist(speed_pt, cfg.th_dist_coeffs)
+            if zone is not None and body.name in zone.allowed:
+                if dist <= 0.0 or obstacle.contains(body.center):
+                    caps.append(zone.v_restricted_m_s)
+                    codes.add(StatusCode.RESTRICTED_ZONE)
+                elif approach > zone.v_restricted_m_s and g @ g >= 1e-12 and dist < threshold:
+                    allowed = max(
+                        sigmoid_speed(approach, dist, threshold, cfg.v_min_m_s),
+                        zone.v_restricted_m_s,
+                    )
+                    if allowed < approach:
+                        constraints.append((g, allowed))
+                        codes.add(StatusCode.RESTRICTED_ZONE)
+                continue
+            if approach <= 0.0 or float(g @ g) < 1e-12:
+                continue
+            allowed = approach
+            if dist < threshold:
+                allowed = min(approach, sigmoid_speed(approach, dist, threshold, cfg.v_min_m_s))
+            if dist - allowed * dt_s < cfg.d_stop_m:
+                allowed = 0.0
+                codes.add(StatusCode.HALT_FOR_COLLISION)
+            elif allowed < approach:
+                codes.add(StatusCode.DECELERATE_FOR_COLLISION)
+            if allowed < approach:
+                constraints.append((g, allowed))
+    if constraints:
+        projected, ok = _project_ref(capped, constraints)
+        candidates.append(projected if ok else np.zeros(6))
+        if not ok:
+            codes.add(StatusCode.HALT_FOR_COLLISION)
+    if caps and float(np.linalg.norm(capped[:3])) > min(caps):
+        zone_twist = capped.copy()
+        zone_twist[:3] *= min(caps) / float(np.linalg.norm(capped[:3]))
+        candidates.append(zone_twist)
+    out = _axis_min_ref(capped, candidates)
+    if constraints:
+        out, ok = _project_ref(out, constraints)
+        if not ok:
+            out = np.zeros(6)
+            codes.add(StatusCode.HALT_FOR_COLLISION)
+    if det < cfg.th_det and np.any(out != 0.0):
+        after = det_after(out)
+        if after < det and after < cfg.det_stop:
+            out = np.zeros(6)
+            codes.add(StatusCode.HALT_FOR_SINGULARITY)
+    dmin, nearest = math.inf, None
+    for name, obs_name, dist, *_ in proximities:
+        if dist < dmin:
+            dmin, nearest = dist, (name, obs_name)
+    ordered = tuple(sorted(codes)) or (StatusCode.NO_WARNING,)
+    qdot_l1 = float(np.abs(jpinv @ capped).sum())
+    return _RefResult(out, ordered, dmin, nearest, det, proximities, qdot_l1)
+
+
+def _mixed_scene() -> list[Obstacle]:
+    """Every obstacle kind around the xArm's workspace, some rotated."""
+    ico = trimesh.creation.icosphere(subdivisions=1, radius=0.08)
+    return [
+        Obstacle.box("table", (0.6, 0.8, 0.04), (0.45, 0.0, 0.08)),
+        Obstacle.box("wall", (0.05, 1.0, 1.0), (-0.35, 0.0, 0.4), (0, 0, 0.2588, 0.9659)),
+        Obstacle.sphere("ball", 0.1, (0.3, 0.3, 0.45)),
+        Obstacle.capsule("pipe", 0.05, 0.3, (0.0, -0.4, 0.3), (0.3827, 0, 0, 0.9239)),
+        Obstacle.cylinder("post", 0.08, 0.4, (-0.3, 0.3, 0.2), (0, 0.2588, 0, 0.9659)),
+        Obstacle.mesh("rock", ico.vertices, ico.faces, (0.2, -0.2, 0.6)),
+    ]
+
+
+def _assert_same(r: MonitorResult, ref: _RefResult, where: str) -> None:
+    assert r.codes == ref.codes, where
+    # The fast path takes a link's point Jacobian from the tool Jacobian (rigid-body kinematics);
+    # PyBullet's own point Jacobians agree with it to ~1e-8 per unit joint rate (its link frames
+    # carry ~1e-9 of rounding): velocities agree to ~1e-8·(1 + ‖q̇‖₁) m/s.
+    tol = 1e-7 * (1.0 + ref.qdot_l1)
+    np.testing.assert_allclose(r.twist, ref.twist, rtol=0, atol=tol, err_msg=where)
+    assert r.abs_det == pytest.approx(ref.abs_det, rel=1e-12), where
+    assert r.nearest == ref.nearest, where
+    if ref.nearest is not None:
+        assert r.min_distance_m == pytest.approx(ref.min_distance_m, abs=1e-9), where
+    got = [(p.body, p.obstacle) for p in r.proximities]
+    assert got == [(p[0], p[1]) for p in ref.proximities], where
+    for p, (_, _, dist, normal, point, approach) in zip(
+        r.proximities, ref.proximities, strict=True
+    ):
+        assert p.distance_m == pytest.approx(dist, abs=1e-9), where
+        np.testing.assert_allclose(p.normal, normal, atol=1e-9, err_msg=where)
+        np.testing.assert_allclose(p.point_body, point, atol=1e-12, err_msg=where)
+        assert p.approach_m_s == pytest.approx(approach, abs=tol), where
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fast_path_equals_the_exact_reference_on_random_walks(
+    xarm: ArmKinematics, seed: int
+) -> None:
+    rng = np.random.default_rng(seed)
+    zone = ZoneConfig(name="tray", size_m=(0.2, 0.2, 0.2), pos_m=(0.45, 0.0, 0.3))
+    cfg = MonitorConfig(th_det=0.03, det_stop=0.001, zones=(zone,))
+    m = StateMonitor(xarm, cfg)
+    obstacles = _mixed_scene()
+    m.set_obstacles(obstacles)
+    zones = [(z, Obstacle.from_zone(z)) for z in cfg.zones]
+    q = rng.uniform(xarm.lower, xarm.upper)
+    for step in range(150):
+        if rng.random() < 0.1:  # a jump: the far-pair memory must not carry over wrongly
+            q = rng.uniform(xarm.lower, xarm.upper)
+        else:
+            q = xarm.clip(q + rng.normal(0.0, 0.02, 6))
+        if rng.random() < 0.05:  # a moved obstacle invalidates what was known about it
+            o = obstacles[int(rng.integers(len(obstacles)))]
+            o.move(o.pos + rng.normal(0.0, 0.03, 3), (0, 0, 0, 1))
+        twist = np.concatenate([rng.normal(0.0, 0.15, 3), rng.normal(0.0, 0.6, 3)])
+        r = m.update(q, twist, 0.004)
+        ref = reference_update(xarm, cfg, obstacles, zones, q, twist, 0.004)
+        _assert_same(r, ref, f"seed {seed} step {step} q={q.tolist()} twist={twist.tolist()}")
+
+
+def test_fast_path_equals_the_reference_along_a_drawing_motion(xarm: ArmKinematics) -> None:
+    """The default scene's case: the tool over a table, down to touching distance."""
+    cfg = MonitorConfig(th_det=0.008, det_stop=0.001)
+    m = StateMonitor(xarm, cfg)
+    table = [Obstacle.box("table", (0.6, 0.8, 0.04), (0.45, 0.0, 0.08))]
+    m.set_obstacles(table)
+    down = np.array([0.0, 1.0, 0.0, 0.0])  # tool pointing down
+    q = xarm.ik((0.4, 0.0, 0.2), down)
+    acted = 0
+    for k in range(200):
+        t = k * 0.004
+        target = (0.4 + 0.08 * math.cos(3 * t), 0.08 * math.sin(3 * t), 0.16 - 0.1 * t)
+        q_next = xarm.ik(target, down, q)
+        twist = np.concatenate([(xarm.fk(q_next)[0] - xarm.fk(q)[0]) / 0.004, [0, 0, 0.3]])
+        r = m.update(q, twist, 0.004)
+        _assert_same(r, reference_update(xarm, cfg, table, [], q, twist, 0.004), f"step {k}")
+        acted += r.codes != (StatusCode.NO_WARNING,)
+        q = q_next
+    assert acted > 0  # it came close enough for the collision rules to act
+
+
+def test_point_jacobians_from_the_tool_jacobian_equal_the_arms(xarm: ArmKinematics) -> None:
+    rng = np.random.default_rng(3)
+    kin = _PointKinematics(xarm)
+    for _ in range(20):
+        q = rng.uniform(xarm.lower, xarm.upper)
+        jac = xarm.jacobian(q)
+        for body in xarm.link_collision_objects(q):
+            point = body.center + rng.normal(0.0, 0.1, 3)
+            direct = xarm.point_jacobian(q, body.link, point)[:3]
+            for i in range(6):  # J⁺ = I so that q̇ is the twist: one joint at a time
+                kin.begin(_Tick(q, jac, np.eye(6)[i], np.zeros((6, 6))))
+                kin._tick._jpinv = np.eye(6)  # type: ignore[union-attr]
+                *_, vx, vy, vz = kin.at(body.link, point)
+                # PyBullet itself agrees with itself to ~1e-8 (fk point vs tool Jacobian)
+                np.testing.assert_allclose([vx, vy, vz], direct[:, i], atol=1e-7)
+
+
+def test_moving_an_obstacle_bumps_its_version_and_matches_scipy() -> None:
+    box = Obstacle.box("b", (0.2, 0.4, 0.6))
+    v = box.version
+    quat = np.array([0.1, -0.3, 0.2, 0.9])  # not normalised: normalised as scipy does
+    box.move((1.0, 2.0, 3.0), quat)
+    assert box.version == v + 1
+    np.testing.assert_allclose(box.rot, Rotation.from_quat(quat).as_matrix(), atol=1e-12)
+
+
+def test_mesh_obstacle_normals_and_containment() -> None:
+    cube = trimesh.creation.box((0.2, 0.2, 0.2))
+    mesh = Obstacle.mesh("cube", cube.vertices, cube.faces, (1.0, 0.0, 0.0))
+    assert mesh.contains([1.05, 0.05, -0.05]) and not mesh.contains([1.15, 0.0, 0.0])
+    np.testing.assert_allclose(mesh.normal_at([1.09, 0.0, 0.0]), [1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(mesh.normal_at([1.0, 0.0, -0.2]), [0, 0, -1], atol=1e-12)
+
+
+class LooseRobot(PointRobot):
+    """The point robot's 1 cm sphere behind a 0.5 m bounding radius: the broad phase cannot
+    rule the wall out, so only the exact distance (and what the monitor remembers of it) can."""
+
+    def link_collision_objects(self, q: ArrayLike) -> list[_Body]:
+        return [
+            _Body(b.name, b.link, b.obj, b.center, 0.5) for b in super().link_collision_objects(q)
+        ]
+
+
+def test_far_pairs_are_measured_again_once_the_body_could_have_come_close(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    calls = 0
+    distance = fcl.distance
+
+    def counting(*args: object) -> float:
+        nonlocal calls
+        calls += 1
+        return float(distance(*args))  # type: ignore[arg-type]
+
+    monkeypatch.setattr(fcl, "distance", counting)
+    m = monitor(LooseRobot())
+    cull = th_dist(0.25) + MonitorConfig().cull_margin_m
+    for d in np.arange(0.40, 0.05, -0.001):  # 1 mm per tick towards the wall
+        r = m.update(at_distance(float(d)), [-0.25, 0, 0, 0, 0, 0], 0.004)
+        assert bool(r.proximities) == (d <= cull + 1e-9), d  # in range exactly when it is
+    assert calls < 0.7 * len(np.arange(0.40, 0.05, -0.001))  # far ticks were skipped
+    # the wall moving towards a still robot is seen at once
+    far = at_distance(0.4)
+    assert m.update(far, [0, 0, 0, 0, 0, 0], 0.004).proximities == ()
+    wall = m.obstacles[0]
+    wall.move(wall.pos + np.array([0.35, 0.0, 0.0]), (0, 0, 0, 1))
+    r = m.update(far, [0, 0, 0, 0, 0, 0], 0.004)
+    assert r.min_distance_m == pytest.approx(0.05, abs=1e-6)
+
+
+def test_a_robot_holding_still_is_not_measured_again_until_the_scene_moves() -> None:
+    class CountingRobot(PointRobot):
+        queries = 0
+
+        def link_collision_objects(self, q: ArrayLike) -> list[_Body]:
+            self.queries += 1
+            return super().link_collision_objects(q)
+
+    robot = CountingRobot()
+    m = monitor(robot)
+    q = at_distance(0.03)
+    first = m.update(q, [-0.1, 0, 0, 0, 0, 0], 0.004)
+    twist = [-0.15, 0.02, 0, 0, 0, 0.3]
+    again = m.update(q.copy(), twist, 0.004)  # same q, another twist: the same as measured anew
+    assert robot.queries == 1
+    fresh = monitor().update(q, twist, 0.004)
+    np.testing.assert_array_equal(again.twist, fresh.twist)
+    assert again.codes == fresh.codes == (StatusCode.DECELERATE_FOR_COLLISION,)
+    assert again.min_distance_m == first.min_distance_m == fresh.min_distance_m
+    m.obstacles[0].move((-0.11, 0.0, 0.0), (0, 0, 0, 1))  # the wall backs off 1 cm
+    moved = m.update(q, [-0.1, 0, 0, 0, 0, 0], 0.004)
+    assert robot.queries == 2 and moved.min_distance_m == pytest.approx(0.04, abs=1e-6)
+    m.update(at_distance(0.031), [-0.1, 0, 0, 0, 0, 0], 0.004)
+    assert robot.queries == 3
