@@ -48,6 +48,8 @@ DEFAULT_URDF = "xarm/xarm6_robot.urdf"
 TOOL_NAME = "tool"
 
 Vec = NDArray[np.float64]
+Vec3f = tuple[float, float, float]
+Quatf = tuple[float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -217,6 +219,7 @@ class ArmKinematics:
                     fcl.CollisionObject(self._tool_shape.geometry),
                 )
             )
+        self._make_collision_plan()
 
     def _link_shapes(self, link: int) -> list[_Shape]:
         shapes: list[_Shape] = []
@@ -433,20 +436,49 @@ class ArmKinematics:
     def link_collision_objects(self, q: ArrayLike) -> list[CollisionBody]:
         """FCL collision objects of every moving link (one per collision shape) and of the
         tool capsule, placed at ``q``. The fixed base is left out (it is bolted to whatever
-        it stands on). The objects are reused and moved in place on every call."""
+        it stands on). The objects are reused and moved in place on every call.
+
+        One ``getLinkStates`` call for all carrying links and float quaternion products per
+        body (this runs in the state monitor's every controller tick)."""
         self._set(q)
+        carriers, plan = self._collision_plan
+        states = p.getLinkStates(
+            self._body, carriers, computeForwardKinematics=True, physicsClientId=self._cid
+        )
         out: list[CollisionBody] = []
-        poses: dict[int, tuple[Vec, Vec]] = {}
+        for ci, link, name, obj, local_pos, local_quat, radius in plan:
+            st = states[ci]
+            cpos, cquat = st[0], st[1]
+            ox, oy, oz = qt.rotate(cquat, local_pos)
+            wpos = np.array((cpos[0] + ox, cpos[1] + oy, cpos[2] + oz))
+            x, y, z, w = qt.mul(cquat, local_quat)
+            obj.setTransform(fcl.Transform(np.array((w, x, y, z)), wpos))  # fcl: (w, x, y, z)
+            out.append(CollisionBody(name, link, obj, wpos, radius))
+        return out
+
+    def _make_collision_plan(self) -> None:
+        """Per collision body: its carrying link's index in one getLinkStates call and its
+        pose in that link's inertial frame as (position, quaternion) floats."""
+        carriers: list[int] = []
+        plan: list[tuple[int, int, str, fcl.CollisionObject, Vec3f, Quatf, float]] = []
         for link, name, shape, obj in self._bodies:
             carrier = self.tool_link if link == self.n_links else link
-            if carrier not in poses:
-                cpos, cquat = self._com_pose(carrier)
-                poses[carrier] = (cpos, qt.matrix(cquat))
-            cpos, crot = poses[carrier]
-            wpos = cpos + crot @ shape.local_pos
-            obj.setTransform(fcl.Transform(crot @ shape.local_rot, wpos))
-            out.append(CollisionBody(name, link, obj, wpos, shape.radius_m))
-        return out
+            if carrier not in carriers:
+                carriers.append(carrier)
+            lq = Rotation.from_matrix(shape.local_rot).as_quat()
+            lp = shape.local_pos
+            plan.append(
+                (
+                    carriers.index(carrier),
+                    link,
+                    name,
+                    obj,
+                    (float(lp[0]), float(lp[1]), float(lp[2])),
+                    (float(lq[0]), float(lq[1]), float(lq[2]), float(lq[3])),
+                    shape.radius_m,
+                )
+            )
+        self._collision_plan = (carriers, plan)
 
 
 def _err_norm(err: Vec, start: int) -> float:

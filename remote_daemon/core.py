@@ -207,6 +207,8 @@ class RemoteCore:
             if s.config.obstacle and not s.config.board:
                 obs = monitor_obstacle(s.config.name, s.geometry)
                 if obs is not None:
+                    # placed at its configured pose (moving ones follow the observer)
+                    obs.move(*self.scene.pose_at(oid, 0))
                     self._obstacles[oid] = obs
         self.monitor.set_obstacles(list(self._obstacles.values()))
         self.observer = Observer(cfg.observer)

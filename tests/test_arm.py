@@ -121,3 +121,26 @@ def test_instances_coexist_and_bad_urdf_raises() -> None:
         assert TOOL_NAME not in {x.name for x in a.link_collision_objects(Q0)}
     with pytest.raises(SceneError):
         ArmKinematics("no/such/robot.urdf")
+
+
+def test_collision_objects_placed_as_the_link_inertial_frames_say(arm: ArmKinematics) -> None:
+    """The batched placement (one getLinkStates, float quaternions) against the per-link
+    PyBullet query and scipy, on random joint vectors."""
+    import pybullet as pb
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(arm.lower, arm.upper)
+        bodies = arm.link_collision_objects(q)
+        for body, (_, _, shape, _) in zip(bodies, arm._bodies, strict=True):
+            carrier = arm.tool_link if body.link == arm.n_links else body.link
+            st = pb.getLinkState(
+                arm._body, carrier, computeForwardKinematics=True, physicsClientId=arm._cid
+            )
+            r = Rotation.from_quat(st[1])
+            want_pos = np.asarray(st[0]) + r.apply(shape.local_pos)
+            want_rot = r.as_matrix() @ shape.local_rot
+            np.testing.assert_allclose(body.center, want_pos, atol=1e-9)
+            np.testing.assert_allclose(body.obj.getTranslation(), want_pos, atol=1e-9)
+            np.testing.assert_allclose(body.obj.getRotation(), want_rot, atol=1e-9)

@@ -288,3 +288,15 @@ def test_the_tools_measured_speed_stays_within_the_cap() -> None:
     assert float(speed.max()) > 0.5 * cap  # it did move fast: the cap, not a stall
     assert np.linalg.norm(both[-1] - [0.30, -0.20, 0.30]) < 0.02
     core.close()
+
+
+def test_static_monitor_obstacles_sit_where_the_scene_puts_them() -> None:
+    """A static obstacle (the table) used to stay at the origin: only moving objects were
+    ever placed, so the monitor never saw the table where it is."""
+    _, core = make(0.0)
+    for oid, obs in core._obstacles.items():
+        pos, _ = core.scene.pose_at(oid, 0)
+        np.testing.assert_allclose(obs.pos, pos, atol=1e-12)
+        assert not np.allclose(obs.pos, 0.0)
+    assert core._obstacles, "the default scene has a table obstacle"
+    core.close()
