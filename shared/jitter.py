@@ -64,6 +64,12 @@ sample. A sequence number more than ``capacity`` away from the playout point (th
 played, plus the slots concealed since) is a stray; after
 ``resync_after_samples`` consecutive strays with consecutive sequence numbers the buffer
 re-anchors on them (the sender restarted) instead of dropping the new stream as too old.
+A sample whose ``arrival − send`` is more than ``max_time_jump_ms`` away from the base offset
+is a stray the same way (its send time cannot be true of this stream: one far in the future
+would otherwise sit at the head of the playout order and hold every later sample behind it,
+freezing the stream while the receiver believes it is following; one far in the past would
+drive the adaptive target to its maximum); a sender whose clock really jumped is re-anchored
+on after ``resync_after_samples`` consecutive ones.
 """
 
 from __future__ import annotations
@@ -117,6 +123,12 @@ class JitterConfig(Frozen):
     )
     resync_after_samples: int = Field(
         default=3, ge=1, description="consecutive out-of-window samples that re-anchor"
+    )
+    max_time_jump_ms: float = Field(
+        default=1000.0,
+        gt=0.0,
+        description="a sample whose arrival − send differs from the stream's base offset by "
+        "more than this is implausible: a stray, like an out-of-window sequence number",
     )
 
     @model_validator(mode="after")
@@ -285,6 +297,7 @@ class JitterBuffer(Generic[T]):
         forget = 0.5 ** (cfg.period_ns / (cfg.forget_half_life_ms * _NS_PER_MS))
         self._hist = _DelayHistogram(bin_ns, nbins, forget)
         self._base_window_ns = int(cfg.base_window_ms * _NS_PER_MS)
+        self._max_jump_ns = int(cfg.max_time_jump_ms * _NS_PER_MS)
         self._min_ns = int(cfg.min_delay_ms * _NS_PER_MS)
         self._max_ns = int(cfg.max_delay_ms * _NS_PER_MS)
         self._fixed_ns = int(cfg.fixed_delay_ms * _NS_PER_MS)
@@ -431,10 +444,13 @@ class JitterBuffer(Generic[T]):
         nxt = self._floor + 1  # the slots concealed since then count as played over
         if ext < nxt - window or ext >= nxt + self._missing_run + window:
             return self._stray(ext, seq, send_ns, arrival_ns, item)
-        self._strays.clear()
         if ext in self._seen:
+            self._strays.clear()
             self._duplicate += 1
             return PushResult.DUPLICATE
+        if self._implausible_time(send_ns, arrival_ns):
+            return self._stray(ext, seq, send_ns, arrival_ns, item)
+        self._strays.clear()
         self._seen.add(ext)
         grid_ns = self._grid_of(ext, send_ns)
         self._observe_delay(grid_ns, arrival_ns)
@@ -449,6 +465,16 @@ class JitterBuffer(Generic[T]):
                 self._lost -= 1
             return PushResult.LATE
         return self._accept(ext, send_ns, arrival_ns, item, grid_ns)
+
+    def _implausible_time(self, send_ns: int, arrival_ns: int) -> bool:
+        """Whether ``arrival − send`` is further than ``max_time_jump_ms`` from the base
+        offset of the last ``base_window_ms`` (a send time far in the future would hold every
+        later sample behind it in the playout order; one far in the past would drive the
+        adaptive target to its maximum). Without a recent base there is nothing to judge by."""
+        base = self._base
+        if not base or base[-1][0] < arrival_ns - self._base_window_ns:
+            return False
+        return abs(arrival_ns - send_ns - base[0][1]) > self._max_jump_ns
 
     def _accept(
         self, ext: int, send_ns: int, arrival_ns: int, item: T, grid_ns: int | None = None

@@ -6,6 +6,7 @@ from __future__ import annotations
 import random
 from collections.abc import Callable, Sequence
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -511,3 +512,50 @@ def test_sender_stall_of_50ms_then_resume() -> None:
     after = real(releases)[999:1001]
     assert [r.seq for r in after] == [999, 1000]
     assert after[1].playout_ns - after[0].playout_ns == 51 * P
+
+
+# ---------------------------------------------------------------- implausible send times
+
+
+def _released_seqs_after_injection(
+    send_offset_ns: int, seq_ahead: int = 2, mode: str = "adaptive"
+) -> tuple[list[int], JitterBuffer[int]]:
+    """A regular 1 kHz stream with one injected sample (seq = current + ``seq_ahead``, send
+    time shifted by ``send_offset_ns``) at sample 1000; the real seqs played out afterwards."""
+    jb: JitterBuffer[int] = JitterBuffer(JitterConfig(mode=mode))  # type: ignore[arg-type]
+    items = arrivals(2500, lambda i: 2_000_000)
+    k = 1000
+    arrival, seq, send = items[k]
+    items.insert(k + 1, (arrival, seq + seq_ahead, send + send_offset_ns))
+    releases, _ = run(jb, items, end_ns=items[-1][0] + 200 * P)
+    return [r.seq for r in real(releases) if r.item is not None and r.seq > seq + 2], jb
+
+
+def test_one_sample_from_the_far_future_does_not_freeze_the_stream() -> None:
+    """Issue finding: one sample with seq current + 2 and a send time 10^15 ns ahead blocked
+    the playout for good (the robot ignored the operator while reporting 'following') and the
+    buffer grew without bound."""
+    played, jb = _released_seqs_after_injection(10**15)
+    assert played[:5] == [1003, 1004, 1005, 1006, 1007]  # playout goes on at once
+    assert played[-1] == 2499
+    s = jb.stats()
+    assert s.too_new == 1 and s.depth < 10 and s.resyncs == 0
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.integers(-(2**62), 2**62),
+    st.integers(-5, 5000),
+    st.sampled_from(["adaptive", "fixed", "passthrough"]),
+)
+def test_no_single_injected_sample_stalls_playout_for_long(
+    offset_ns: int, ahead: int, mode: str
+) -> None:
+    """Whatever one injected sample says (sequence number, send time), the real stream keeps
+    being played: no gap between consecutive real releases after it exceeds the
+    implausibility window (1 s) plus a few periods, and the buffer stays small."""
+    played, jb = _released_seqs_after_injection(offset_ns, ahead, mode)
+    assert played and played[-1] == 2499
+    gaps = np.diff(np.asarray(played))
+    assert int(gaps.max()) <= 1000 + 10
+    assert jb.depth < 1100
