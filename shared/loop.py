@@ -101,7 +101,10 @@ class DeadlineLoop:
     """Calls ``step(now_ns)`` every ``period_ns`` on absolute deadlines until stopped.
 
     ``coarse_margin_ns``: the wait is one ``time.sleep`` until this much before the deadline,
-    then short sleeps of ``fine_sleep_s`` (each releases the GIL) until the deadline.
+    then short sleeps of ``fine_sleep_s`` (each releases the GIL) until the deadline. Each
+    short sleep is a syscall and a wake-up (about 60 µs each here, whatever was asked): with
+    a 200 µs margin an empty loop cost 11.5 % of a core, with 100 µs 6-8 %, its start lateness
+    p50 about 30 µs either way (2-core VM under load).
     ``on_start`` (optional) runs first on the loop's own thread (e.g. CPU affinity or a
     real-time scheduling class for that thread only); an exception from it stops the loop
     like one from ``step``.
@@ -113,7 +116,7 @@ class DeadlineLoop:
         step: Callable[[int], None],
         *,
         clock: Callable[[], int] = time.monotonic_ns,
-        coarse_margin_ns: int = 200_000,
+        coarse_margin_ns: int = 100_000,
         fine_sleep_s: float = 20e-6,
         max_catchup_periods: int = 5,
         stats: PeriodStats | None = None,
