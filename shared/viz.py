@@ -1,4 +1,5 @@
-"""The Rerun live view of both domains: a cheap hand-off for the 1 kHz cores, logging off-thread.
+"""The Rerun live view of both domains: a cheap hand-off for the 1 kHz cores, logging in another
+process.
 
 Both daemons log into **one** recording: application id ``teleop`` and a recording id derived
 from the session name (:func:`recording_id`, a UUID5), so one viewer (or the ``.rrd`` files of
@@ -17,14 +18,23 @@ Entity layout (``<d>`` is the domain, ``operator`` or ``remote``)::
     plots/<name>                time series: ``plots/operator/rtt_ms``, …
     events/<d>                  text log: monitor interventions, session events
 
-Threading. The hot-path methods (:meth:`VizSink.object_pose`, :meth:`VizSink.point`, …) only
-build a small tuple and store it in a latest-value slot (a dict assignment, atomic under the
-GIL) or append it to a bounded deque; they never call Rerun. The thread releases the GIL after
-every logged item (``time.sleep(0)``), so the 1 kHz thread never waits for a whole pass (by
-default CPython lets a busy thread keep the GIL for 5 ms). A background thread wakes at
-``pose_rate_hz``, logs the slots that changed since its last pass (scalars at most at
-``scalar_rate_hz``) and the queued events. With ``mode = "none"`` every method returns at its
-first line and no thread, recording or Rerun import happens.
+Processes. No Rerun call happens in the daemon's process, which never imports ``rerun``:
+Rerun's Python-side archetype construction (attrs, batches, pyarrow) would otherwise hold the
+GIL that the 1 kHz loop and Zenoh's receive callbacks need. The hot-path methods
+(:meth:`VizSink.object_pose`, :meth:`VizSink.point`, …) only build a small tuple and store it in
+a latest-value slot (a dict assignment, atomic under the GIL) or append it to a bounded deque.
+A sender thread wakes at ``pose_rate_hz`` and does only the decimation: the slots that changed
+since its last pass (scalars at most at ``scalar_rate_hz``) and the queued items go, pickled as
+**one** batch of plain tuples, into a non-blocking pipe to a worker process
+(``python -m shared.viz_worker``, see there) that owns the recording stream. While the worker
+has not read the previous batch the pass is skipped (counted in ``stalls``): latest values are
+simply superseded, queued items wait in the deque, and what no longer fits is counted in
+``dropped``; the caller never blocks and nothing grows without bound. The constructor waits
+until the worker has opened the recording (its failures are raised there); :meth:`VizSink.close`
+hands over what is pending, and the worker flushes, disconnects and exits (it also does so
+when the pipe closes because the daemon died), so a saved ``.rrd`` is complete. With
+``mode = "none"`` every method returns at its first line and no thread, process or Rerun
+import happens.
 
 Time. Every item carries the caller's ``now_ns``; it is logged on the ``time`` timeline as a
 timestamp ``now_ns + wall_offset_ns``. The shells pass nothing and get the offset between the
@@ -34,6 +44,17 @@ runs pass ``wall_offset_ns=0``.
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import fcntl
+import json
+import os
+import pickle
+import reprlib
+import select
+import struct
+import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -45,7 +66,7 @@ from typing import Any, Literal
 from pydantic import Field, model_validator
 
 from shared.config import Frozen
-from shared.errors import ConfigError
+from shared.errors import ConfigError, TeleopError
 from shared.keys import check_session
 
 Vec3 = tuple[float, float, float]
@@ -122,6 +143,218 @@ class VizConfig(Frozen):
 # slot kinds
 _POSE, _POINT, _ARROW, _ROBOT, _SCALAR = "pose", "point", "arrow", "robot", "scalar"
 
+FRAME_HEADER = struct.Struct("<I")  # the byte length of each pickled message to the worker
+_BATCH_MAX_QUEUED = 1024  # queued items per batch: bounds one pickling's hold on the GIL
+_PIPE_BYTES = 1 << 20  # asked of the kernel for the pipe to the worker (default 64 KiB)
+_START_TIMEOUT_S = 30.0  # the worker imports Rerun and opens the recording (a loaded machine)
+_GEOMETRY_FIELDS = (
+    "vertices",
+    "vertex_positions",
+    "triangles",
+    "faces",
+    "indices",
+    "triangle_indices",
+    "shape",
+    "kind",
+    "type",
+    "half_extents",
+    "half_extents_m",
+    "size",
+    "extents",
+    "dims",
+    "radius",
+    "radius_m",
+    "length",
+    "height",
+    "height_m",
+)
+
+
+class _Unrecognised(dict[str, Any]):
+    """:func:`plain_geometry` of something that is no geometry: its repr is the original's
+    (shortened), so the worker's ConfigError still quotes the bad value."""
+
+    source = ""
+
+    def __repr__(self) -> str:
+        return self.source
+
+
+def plain_geometry(geometry: Any) -> dict[str, Any]:
+    """The fields of ``geometry`` that :func:`geometry_archetype` reads, as a dict of plain
+    values (what crosses to the worker: no project classes, shape names as strings).
+    ``geometry_archetype(plain_geometry(g), c)`` equals ``geometry_archetype(g, c)``."""
+    fields: dict[str, Any] = {}
+    for name in _GEOMETRY_FIELDS:
+        if isinstance(geometry, dict):
+            if name not in geometry:
+                continue
+            value = geometry[name]
+        elif hasattr(geometry, name):
+            value = getattr(geometry, name)
+        else:
+            continue
+        if name in ("shape", "kind", "type"):
+            value = str(value or "")
+        elif isinstance(value, memoryview):
+            value = value.tobytes()
+        fields[name] = value
+    if geometry_kind(fields) is None:
+        bad = _Unrecognised(fields)
+        bad.source = reprlib.repr(geometry)
+        return bad
+    return fields
+
+
+class FrameWriter:
+    """Length-prefixed frames (:data:`FRAME_HEADER`) into a non-blocking fd, never blocking.
+
+    At most one frame is in flight: :meth:`put` is only allowed once :meth:`drain` says the
+    previous one is fully written, so a reader that falls behind costs one frame of memory and
+    the writer's caller decides what to hold back. A closed reader sets ``broken``.
+    """
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        os.set_blocking(fd, False)
+        self._pending = memoryview(b"")
+        self.broken = False
+
+    @property
+    def pending_bytes(self) -> int:
+        return len(self._pending)
+
+    def drain(self) -> bool:
+        """Write what the fd takes now; True if nothing is left pending (and not broken)."""
+        while self._pending:
+            try:
+                written = os.write(self.fd, self._pending)
+            except BlockingIOError:
+                return False
+            except BrokenPipeError:
+                self.broken = True
+                self._pending = memoryview(b"")
+                return False
+            self._pending = self._pending[written:]
+        return not self.broken
+
+    def put(self, payload: bytes) -> None:
+        """Start writing one frame; the previous one must be drained (ValueError if not)."""
+        if self._pending:
+            raise ValueError(f"FrameWriter.put with {len(self._pending)} bytes still pending")
+        if self.broken:
+            return
+        self._pending = memoryview(FRAME_HEADER.pack(len(payload)) + payload)
+        self.drain()
+
+    def flush(self, deadline_s: float) -> bool:
+        """Wait (in ``select``) until the pending frame is written or ``deadline_s``
+        (``time.monotonic()`` seconds) passes. True if it was written."""
+        while not self.drain():
+            remaining_s = deadline_s - time.monotonic()
+            if self.broken or remaining_s <= 0:
+                return False
+            select.select([], [self.fd], [], remaining_s)
+        return True
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+class _WorkerLink:
+    """The daemon's end of one ``python -m shared.viz_worker``: the child process, a
+    :class:`FrameWriter` on its stdin and the JSON report lines from its stdout."""
+
+    def __init__(self, proc: subprocess.Popen[bytes], writer: FrameWriter, report_fd: int):
+        self.proc = proc
+        self.writer = writer
+        self.report_fd = report_fd
+        self.eof = False
+        self._lines = bytearray()
+
+    @classmethod
+    def start(cls) -> _WorkerLink:
+        data_r, data_w = os.pipe()
+        report_r, report_w = os.pipe()
+        with contextlib.suppress(OSError):  # only a bigger buffer; 64 KiB works too
+            fcntl.fcntl(data_w, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        try:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "shared.viz_worker"],
+                stdin=data_r,
+                stdout=report_w,
+                env=env,
+                start_new_session=True,  # a terminal's Ctrl-C is for the daemon; EOF ends it
+            )
+        except OSError:
+            os.close(data_w)
+            os.close(report_r)
+            raise
+        finally:
+            os.close(data_r)
+            os.close(report_w)
+        os.set_blocking(report_r, False)
+        return cls(proc, FrameWriter(data_w), report_r)
+
+    def reports(self, timeout_s: float = 0.0) -> list[dict[str, Any]]:
+        """The complete report lines available now, waiting up to ``timeout_s`` for one."""
+        if self.eof:
+            return []
+        if timeout_s > 0:
+            select.select([self.report_fd], [], [], timeout_s)
+        while True:
+            try:
+                chunk = os.read(self.report_fd, 1 << 16)
+            except BlockingIOError:
+                break
+            if not chunk:
+                self.eof = True
+                break
+            self._lines += chunk
+        *lines, rest = self._lines.split(b"\n")
+        self._lines = bytearray(rest)
+        return [json.loads(line) for line in lines if line.strip()]
+
+    def send(self, message: tuple[Any, ...]) -> None:
+        self.writer.put(pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def finish(self, deadline_s: float) -> list[dict[str, Any]]:
+        """Close the pipe (the worker flushes and exits), collect its last reports and reap
+        it; a worker still running at ``deadline_s`` is killed (and reported as such)."""
+        self.writer.close()
+        out: list[dict[str, Any]] = []
+        while not self.eof:
+            remaining_s = deadline_s - time.monotonic()
+            if remaining_s <= 0:
+                break
+            out += self.reports(remaining_s)
+        try:
+            self.proc.wait(max(0.0, deadline_s - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            out.append(
+                {
+                    "type": "TimeoutError",
+                    "error": "the Rerun worker did not finish in "
+                    "time and was killed: the recording may be incomplete",
+                }
+            )
+        os.close(self.report_fd)
+        return out
+
+
+def _worker_error(report: dict[str, Any]) -> TeleopError:
+    kind, text = report.get("type", "Error"), report.get("error", "")
+    if kind == "ConfigError":
+        return ConfigError(text)
+    return TeleopError(f"the Rerun worker failed: {kind}: {text}")
+
 
 class VizSink:
     """The hand-off from a core to Rerun. All hot-path methods are thread-safe and O(1)."""
@@ -137,25 +370,71 @@ class VizSink:
         self.config = config
         self.session = check_session(session)
         self.enabled = config.mode != "none"
-        self.dropped = 0  # events lost to a full queue
-        self.logged = 0  # items logged by the background thread
+        self.logged = 0  # items logged by the worker (as it last reported)
+        self.batches = 0  # batches handed to the worker
+        self.stalls = 0  # passes held back: the worker had not yet read the previous batch
+        self.error: BaseException | None = None
+        self._dropped_full = 0  # hot path: items lost to a full queue
+        self._dropped_lost = 0  # sender: queued items lost with a dead worker
+        self._dropped_worker = 0  # worker: items it discarded after an error
         self._slots: dict[tuple[str, str], tuple[Any, ...]] = {}
         self._queue: deque[tuple[Any, ...]] = deque()
-        self._ink: dict[tuple[str, int | None], list[Vec3]] = {}
-        self._chunk_index: dict[tuple[str, int | None], int] = {}
-        self._names: dict[str, str] = {}
+        self._sent: dict[tuple[str, str], tuple[Any, ...]] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._link: _WorkerLink | None = None
         self._closed = False
-        self.error: BaseException | None = None
         if not self.enabled:
             return
         if wall_offset_ns is None:
             wall_offset_ns = time.time_ns() - time.monotonic_ns()
         self._wall_offset_ns = wall_offset_ns
-        self._rec = _open_recording(config, self.session, recording_name)
-        self._thread = threading.Thread(target=self._run, name="viz-sink", daemon=True)
+        self._link = self._start_worker(recording_name)
+        atexit.register(self.close)  # an unclosed sink still ends its .rrd cleanly
+        self._thread = threading.Thread(target=self._run, name="viz-send", daemon=True)
         self._thread.start()
+
+    def _start_worker(self, recording_name: str | None) -> _WorkerLink:
+        """Start the worker and wait until it has opened the recording: a bad address, a
+        busy port or an unwritable file is raised here, as a ConfigError."""
+        config = self.config
+        link = _WorkerLink.start()
+        deadline_s = time.monotonic() + _START_TIMEOUT_S
+        link.send(
+            (
+                "open",
+                config.model_dump(mode="json"),
+                self.session,
+                recording_name,
+                self._wall_offset_ns,
+            )
+        )
+        link.writer.flush(deadline_s)
+        while True:
+            reports = link.reports(max(0.0, deadline_s - time.monotonic()))
+            if any(r.get("ready") for r in reports):
+                return link
+            failure = next((r for r in reports if "error" in r), None)
+            if failure is None and not link.eof and time.monotonic() < deadline_s:
+                continue
+            link.finish(time.monotonic() + 5.0)
+            why = (
+                f"{failure['type']}: {failure['error']}"
+                if failure is not None
+                else f"the worker exited ({link.proc.returncode}) or did not answer within "
+                f"{_START_TIMEOUT_S:.0f} s"
+            )
+            raise ConfigError(f"viz.mode = {config.mode!r}: cannot open the Rerun recording: {why}")
+
+    @property
+    def dropped(self) -> int:
+        """Items lost: to a full queue, with a dead worker, or discarded by a failed worker."""
+        return self._dropped_full + self._dropped_lost + self._dropped_worker
+
+    @property
+    def worker_pid(self) -> int | None:
+        """The Rerun worker process (None with ``mode = "none"``)."""
+        return self._link.proc.pid if self._link is not None else None
 
     # -- hot path (called from the 1 kHz thread) -------------------------------------------
 
@@ -233,24 +512,45 @@ class VizSink:
 
     def _put(self, item: tuple[Any, ...]) -> None:
         if len(self._queue) >= self.config.queue_len:
-            self.dropped += 1
+            self._dropped_full += 1
             return
         self._queue.append(item)
 
     # -- lifetime --------------------------------------------------------------------------
 
     def close(self, timeout_s: float = 5.0) -> None:
-        """Log what is pending, flush and disconnect. Idempotent."""
+        """Hand over what is pending, let the worker flush and disconnect, and reap it (killed
+        if it is not done within ``timeout_s``). Idempotent."""
         if self._closed:
             return
         self._closed = True
-        if not self.enabled:
+        if self._link is None:
             return
+        atexit.unregister(self.close)
+        deadline_s = time.monotonic() + timeout_s
+        link = self._link
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
-        self._rec.flush(timeout_sec=timeout_s)
-        self._rec.disconnect()
+        stuck = self._thread is not None and self._thread.is_alive()
+        if stuck and self.error is None:
+            self.error = TeleopError(f"the viz sender thread did not stop within {timeout_s} s")
+        try:
+            # the last values (scalars included) and the whole queue, batch by batch (not
+            # while a stuck sender thread might still be writing)
+            passes = 0 if stuck else len(self._queue) // _BATCH_MAX_QUEUED + 2
+            for _ in range(passes):
+                if not link.writer.flush(deadline_s):
+                    break
+                self._pass(scalars=True)
+                if not self._queue:
+                    break
+            if not stuck and link.writer.flush(deadline_s):
+                remaining_s = deadline_s - time.monotonic()
+                link.send(("close", max(0.1, 0.8 * remaining_s)))
+                link.writer.flush(deadline_s)
+        finally:
+            self._take_reports(link.finish(deadline_s))
 
     def __enter__(self) -> VizSink:
         return self
@@ -258,142 +558,71 @@ class VizSink:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- background thread -----------------------------------------------------------------
+    # -- the sender thread: decimation and one non-blocking batch per pass -----------------
 
     def _run(self) -> None:
+        link = self._link
+        if link is None:
+            return
         period_s = 1.0 / self.config.pose_rate_hz
         scalar_period_ns = int(1e9 / self.config.scalar_rate_hz)
-        last_logged: dict[tuple[str, str], tuple[Any, ...]] = {}
         last_scalar_ns = -(10**18)
         try:
-            while True:
-                stopping = self._stop.wait(period_s)
-                wall_ns = time.monotonic_ns()
-                do_scalars = stopping or wall_ns - last_scalar_ns >= scalar_period_ns
-                if do_scalars:
-                    last_scalar_ns = wall_ns
-                self._pass(last_logged, do_scalars)
-                if stopping:
-                    return
+            while not self._stop.wait(period_s):
+                now_ns = time.monotonic_ns()
+                scalars = now_ns - last_scalar_ns >= scalar_period_ns
+                if self._pass(scalars) and scalars:
+                    last_scalar_ns = now_ns
+                self._take_reports(link.reports())
         except Exception as err:  # kept for the owner; logging must never kill the core
             self.error = err
 
-    def _pass(self, last_logged: dict[tuple[str, str], tuple[Any, ...]], scalars: bool) -> None:
-        snapshot = self._slots.copy()  # atomic under the GIL
-        for key, value in snapshot.items():
-            if last_logged.get(key) is value:
-                continue
-            if key[0] == _SCALAR and not scalars:
-                continue
-            last_logged[key] = value
-            self._log_slot(key[0], key[1], value)
-            time.sleep(0)  # hand the GIL back between items: the 1 kHz thread waits for it
-        dirty_ink: set[tuple[str, int | None]] = set()
-        latest_ink_ns: dict[tuple[str, int | None], int] = {}
-        while True:
-            try:
-                item = self._queue.popleft()
-            except IndexError:
-                break
-            kind = item[0]
-            if kind == "ink":
-                _, now_ns, domain, object_id, pos = item
-                ink_key = (domain, object_id)
-                trail = self._ink.setdefault(ink_key, [])
-                if trail and _dist2(trail[-1], pos) < _INK_SPACING_M**2:
-                    continue
-                trail.append(pos)
-                dirty_ink.add(ink_key)
-                latest_ink_ns[ink_key] = now_ns
-                if len(self._ink[ink_key]) >= self.config.ink_chunk_points:
-                    self._log_ink(ink_key, now_ns)
-                    self._next_chunk(ink_key, keep_last=True)
-                    dirty_ink.discard(ink_key)
-            elif kind == "pen_up":
-                _, now_ns, domain, object_id = item
-                ink_key = (domain, object_id)
-                if self._ink.get(ink_key):
-                    self._log_ink(ink_key, now_ns)
-                    self._next_chunk(ink_key, keep_last=False)
-                dirty_ink.discard(ink_key)
+    def _pass(self, scalars: bool) -> bool:
+        """Send the slots that changed since the last batch (scalars only if ``scalars``) and
+        up to :data:`_BATCH_MAX_QUEUED` queued items, as one message. False, sending nothing
+        and leaving the queue as it is, while the worker has not read the previous batch."""
+        link = self._link
+        if link is None or not link.writer.drain():
+            if link is not None and link.writer.broken:
+                self._worker_gone()
             else:
-                self._log_queued(item)
-                time.sleep(0)
-        for ink_key in dirty_ink:
-            self._log_ink(ink_key, latest_ink_ns[ink_key])
-            time.sleep(0)
+                self.stalls += 1
+            return False
+        sent = self._sent
+        slots = []
+        for key, value in self._slots.copy().items():  # the copy is atomic under the GIL
+            if sent.get(key) is value or (key[0] == _SCALAR and not scalars):
+                continue
+            sent[key] = value
+            if key[0] == _ROBOT:  # link origins come as numpy scalars: 3x slower to pickle
+                value = (value[0], tuple((float(p[0]), float(p[1]), float(p[2])) for p in value[1]))
+            slots.append((key[0], key[1], value))
+        queue = self._queue
+        queued = [queue.popleft() for _ in range(min(len(queue), _BATCH_MAX_QUEUED))]
+        for i, item in enumerate(queued):
+            if item[0] == "geometry":
+                queued[i] = (*item[:4], plain_geometry(item[4]))
+        if not slots and not queued:
+            return True
+        link.send(("batch", slots, queued))
+        self.batches += 1
+        if link.writer.broken:
+            self._dropped_lost += len(queued)
+            self._worker_gone()
+        return True
 
-    def _time(self, now_ns: int) -> None:
-        self._rec.set_time(TIMELINE, timestamp=(now_ns + self._wall_offset_ns) * 1e-9)
+    def _worker_gone(self) -> None:
+        if self.error is None:
+            code = self._link.proc.poll() if self._link is not None else None
+            self.error = TeleopError(f"the Rerun worker went away (exit status {code})")
 
-    def _log_slot(self, kind: str, path: str, value: tuple[Any, ...]) -> None:
-        import rerun as rr
-
-        rec = self._rec
-        self._time(value[0])
-        domain = path.split("/", 1)[0]
-        color = _COLORS.get(domain, (200, 200, 200, 255))
-        if kind == _POSE:
-            _, name, pos, quat = value
-            rec.log(path, rr.Transform3D(translation=pos, quaternion=rr.Quaternion(xyzw=quat)))
-            if self._names.get(path) != name:
-                self._names[path] = name
-                rec.log(f"{path}/label", rr.Points3D([(0, 0, 0)], radii=0.001, labels=[name]))
-        elif kind == _POINT:
-            _, pos, radius = value
-            rec.log(path, rr.Points3D([pos], radii=radius, colors=[color]))
-        elif kind == _ARROW:
-            _, origin, vector = value
-            rec.log(path, rr.Arrows3D(origins=[origin], vectors=[vector], colors=[color]))
-        elif kind == _ROBOT:
-            _, links = value
-            rec.log(path, rr.LineStrips3D([links], radii=0.012, colors=[color]))
-            rec.log(f"{path}/joints", rr.Points3D(links, radii=0.02, colors=[(60, 60, 60, 255)]))
-        elif kind == _SCALAR:
-            rec.log(scalar_path(path), rr.Scalars(float(value[1])))
-        self.logged += 1
-
-    def _log_queued(self, item: tuple[Any, ...]) -> None:
-        import rerun as rr
-
-        kind, now_ns, path = item[0], item[1], item[2]
-        self._time(now_ns)
-        if kind == "geometry":
-            color, geometry = item[3], item[4]
-            archetype = geometry_archetype(geometry, color)
-            self._rec.log(path, archetype)
-        elif kind == "clear":
-            self._rec.log(path, rr.Clear(recursive=True))
-        elif kind == "event":
-            self._rec.log(path, rr.TextLog(item[3], level=item[4]))
-        self.logged += 1
-
-    def _ink_path(self, key: tuple[str, int | None]) -> str:
-        domain, object_id = key
-        index = self._chunk_index.get(key, 0)
-        base = f"{domain}/objects/{object_id}/ink" if object_id is not None else f"{domain}/ink"
-        return f"{base}/{index}"
-
-    def _next_chunk(self, key: tuple[str, int | None], keep_last: bool) -> None:
-        self._chunk_index[key] = self._chunk_index.get(key, 0) + 1
-        points = self._ink.get(key, [])
-        self._ink[key] = points[-1:] if keep_last and points else []
-
-    def _log_ink(self, key: tuple[str, int | None], now_ns: int) -> None:
-        import rerun as rr
-
-        points = self._ink.get(key, [])
-        if not points:
-            return
-        self._time(now_ns)
-        color = _INK_COLORS.get(key[0], (0, 0, 0, 255))
-        if len(points) == 1:
-            self._rec.log(self._ink_path(key), rr.Points3D(points, radii=0.0025, colors=[color]))
-        else:
-            self._rec.log(
-                self._ink_path(key), rr.LineStrips3D([points], radii=0.0025, colors=[color])
-            )
-        self.logged += 1
+    def _take_reports(self, reports: list[dict[str, Any]]) -> None:
+        for report in reports:
+            if "logged" in report:
+                self.logged = int(report["logged"])
+                self._dropped_worker = int(report.get("discarded", 0))
+            if "error" in report and self.error is None:
+                self.error = _worker_error(report)
 
 
 PLOT_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -439,8 +668,11 @@ def geometry_archetype(geometry: Any, color: tuple[int, int, int, int]) -> Any:
     import numpy as np
     import rerun as rr
 
-    vertices = _field(geometry, "vertices", "vertex_positions")
-    if vertices is not None:
+    kind = geometry_kind(geometry)
+    if kind is None:
+        raise ConfigError(f"geometry = {geometry!r}: not a mesh, box, cylinder, capsule or sphere")
+    if kind == "mesh":
+        vertices = _field(geometry, "vertices", "vertex_positions")
         faces = _field(geometry, "triangles", "faces", "indices", "triangle_indices")
         if isinstance(vertices, (bytes, bytearray, memoryview)):
             verts = np.frombuffer(vertices, dtype="<f4").astype(np.float32).reshape(-1, 3)
@@ -453,26 +685,44 @@ def geometry_archetype(geometry: Any, color: tuple[int, int, int, int]) -> Any:
         else:
             tris = np.asarray(faces, dtype=np.uint32).reshape(-1, 3)
         return rr.Mesh3D(vertex_positions=verts, triangle_indices=tris, albedo_factor=color)
-    shape = str(_field(geometry, "shape", "kind", "type") or "").lower()
-    shape = shape.rsplit(".", 1)[-1]
-    if shape == "plane":
+    if kind == "plane":
         return rr.Boxes3D(half_sizes=[(0.5, 0.5, 0.0)], colors=[color], fill_mode="solid")
-    half = _field(geometry, "half_extents", "half_extents_m")
-    full = _field(geometry, "size", "extents", "dims")
-    if half is not None or (full is not None and shape in ("", "box")):
+    if kind == "box":
+        half = _field(geometry, "half_extents", "half_extents_m")
+        full = _field(geometry, "size", "extents", "dims")
         halves = half if half is not None else [0.5 * float(v) for v in full]
         return rr.Boxes3D(half_sizes=[halves], colors=[color], fill_mode="solid")
     radius = _field(geometry, "radius", "radius_m")
     length = _field(geometry, "length", "height", "height_m")
-    if radius is not None and length is not None:
-        if "capsule" in shape:
-            return rr.Capsules3D(
-                lengths=[length], radii=[radius], translations=[(0, 0, -0.5 * float(length))]
-            )
+    if kind == "capsule":
+        return rr.Capsules3D(
+            lengths=[length], radii=[radius], translations=[(0, 0, -0.5 * float(length))]
+        )
+    if kind == "cylinder":
         return rr.Cylinders3D(lengths=[length], radii=[radius], colors=[color], fill_mode="solid")
+    return rr.Ellipsoids3D(half_sizes=[(radius, radius, radius)], colors=[color])
+
+
+def geometry_kind(geometry: Any) -> str | None:
+    """Which archetype :func:`geometry_archetype` draws ``geometry`` as: ``mesh``, ``plane``,
+    ``box``, ``capsule``, ``cylinder``, ``sphere``, or None (not a geometry). No Rerun."""
+    if _field(geometry, "vertices", "vertex_positions") is not None:
+        return "mesh"
+    shape = str(_field(geometry, "shape", "kind", "type") or "").lower()
+    shape = shape.rsplit(".", 1)[-1]
+    if shape == "plane":
+        return "plane"
+    half = _field(geometry, "half_extents", "half_extents_m")
+    full = _field(geometry, "size", "extents", "dims")
+    if half is not None or (full is not None and shape in ("", "box")):
+        return "box"
+    radius = _field(geometry, "radius", "radius_m")
+    length = _field(geometry, "length", "height", "height_m")
+    if radius is not None and length is not None:
+        return "capsule" if "capsule" in shape else "cylinder"
     if radius is not None:
-        return rr.Ellipsoids3D(half_sizes=[(radius, radius, radius)], colors=[color])
-    raise ConfigError(f"geometry = {geometry!r}: not a mesh, box, cylinder, capsule or sphere")
+        return "sphere"
+    return None
 
 
 def default_blueprint() -> Any:
@@ -501,24 +751,3 @@ def default_blueprint() -> Any:
         ),
         collapse_panels=True,
     )
-
-
-def _open_recording(config: VizConfig, session: str, name: str | None) -> Any:
-    import rerun as rr
-
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(session))
-    blueprint = default_blueprint()
-    if config.mode == "spawn":
-        rec.spawn(default_blueprint=blueprint)
-    elif config.mode == "connect":
-        rec.connect_grpc(config.address, default_blueprint=blueprint)
-    elif config.mode == "serve":
-        url = rec.serve_grpc(grpc_port=config.grpc_port, default_blueprint=blueprint)
-        rr.serve_web_viewer(web_port=config.web_port, open_browser=False, connect_to=url)
-    elif config.mode == "save":
-        if config.rrd_path is None:
-            raise ConfigError("viz.rrd_path = None: mode = 'save' needs a file")
-        config.rrd_path.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(config.rrd_path, default_blueprint=blueprint)
-    rec.send_recording_name(name or f"teleop {session}")
-    return rec
