@@ -60,7 +60,9 @@ class OperatorConfig(Frozen):
         default=20.0, gt=0.0, le=1000.0, description="how often the core hands poses to viz"
     )
     realtime: RealtimeConfig = RealtimeConfig()
-    jitter: JitterConfig = JitterConfig(mode="adaptive", max_delay_ms=50.0)
+    # 99th percentile of the delay variation: late + lost ≤ 1 % is a live target, and at the
+    # 0.95 default 2-3 % of the samples arrived after their slot through 5g-single
+    jitter: JitterConfig = JitterConfig(mode="adaptive", max_delay_ms=50.0, quantile=0.99)
     alarm_timeout_ms: float = Field(
         default=250.0, gt=0.0, description="remote silent this long → ALARM"
     )

@@ -34,7 +34,8 @@ class RemoteConfig(Frozen):
     # xArm 6 values found by the monitor's author (the published 0.05 is for another arm)
     monitor: MonitorConfig = MonitorConfig(th_det=0.008, det_stop=0.001)
     observer: ObserverConfig = ObserverConfig()
-    jitter: JitterConfig = JitterConfig(max_delay_ms=50.0)
+    # 99th percentile of the delay variation (see operator_daemon/config.py)
+    jitter: JitterConfig = JitterConfig(max_delay_ms=50.0, quantile=0.99)
     watchdog_timeout_ms: float = Field(default=100.0, gt=0.0, le=10_000.0)
     max_speed_m_s: float = Field(
         default=0.25, gt=0.0, le=1.0, description="Cartesian rate limit of the command"
