@@ -329,7 +329,9 @@ def conclude(
     score = score_drawing(res.real_xy, res.virtual_xy, pattern, res.real_force_n).as_dict()
     loops, _rows = analyse(res.operator_stats, res.remote_stats)
     cpu_pct = {k: v.get("cpu_pct") for k, v in cpu.items()}
-    figures = tg.demo_figures(res.operator_stats, res.remote_stats, score, loops, cpu_pct)
+    figures = tg.demo_figures(
+        res.operator_stats, res.remote_stats, score, loops, cpu_pct, res.proxy_tap
+    )
     verdicts = tg.evaluate(tg.demo_targets(background_load), figures)
     code = tg.exit_code(verdicts)
     rate_hz = tg.LOADED_RATE_HZ if background_load > 0 else tg.RATE_HZ

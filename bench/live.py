@@ -192,6 +192,7 @@ class LiveResult:
     operator_log: list[str] = field(default_factory=list)
     remote_log: list[str] = field(default_factory=list)
     wall_s: float = 0.0
+    proxy_tap: dict[str, Any] | None = None  # the emulator's kinematic hand-off times
 
 
 def read_ink_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -261,6 +262,7 @@ class LiveSession:
             "remote_stats": out_dir / "remote_stats.json",
             "operator_stats": out_dir / "operator_stats.json",
             "proxy_stats": out_dir / "proxy_stats.json",
+            "proxy_tap": out_dir / "proxy_tap.json",
             "proxy_ready": out_dir / "proxy_ready.json",
             "remote_rrd": out_dir / "remote.rrd",
             "operator_rrd": out_dir / "operator.rrd",
@@ -344,6 +346,8 @@ class LiveSession:
             str(f["proxy_ready"]),
             "--stats-json",
             str(f["proxy_stats"]),
+            "--tap-json",
+            str(f["proxy_tap"]),
             "--quiet",
             "--warmup-s",
             str(self.opts.warmup_s),
@@ -398,7 +402,7 @@ class LiveSession:
     def start(self) -> Self:
         """Remote, then proxy (waits for its ready file), then operator; each ready."""
         self._started = time.monotonic()
-        for k in ("remote_stats", "operator_stats", "proxy_stats", "proxy_ready"):
+        for k in ("remote_stats", "operator_stats", "proxy_stats", "proxy_tap", "proxy_ready"):
             self.files[k].unlink(missing_ok=True)
         self.start_remote()
         if not self.opts.direct:
@@ -480,6 +484,7 @@ class LiveSession:
             list(self.operator.stderr_lines) if self.operator else [],
             list(self.remote.stderr_lines) if self.remote else [],
             self.elapsed_s(),
+            _read_json(f["proxy_tap"]),
         )
 
     def close(self) -> None:

@@ -26,6 +26,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
+import numpy as np
+
+from shared.wire.kinematic import KIND_OPERATOR, KIND_REMOTE
+
 Figures = Mapping[str, float | None]
 
 RATE_HZ = 995.0
@@ -134,6 +138,22 @@ DEMO_TARGETS: tuple[Target, ...] = (
         "N",
         base="force_mean_n",
         factor=1.5,
+    ),
+    Target(
+        "remote_rx_p99",
+        "receive latency p99, operator → remote",
+        "remote_rx_p99_ms",
+        "<=",
+        1.0,
+        "ms",
+    ),
+    Target(
+        "operator_rx_p99",
+        "receive latency p99, remote → operator",
+        "operator_rx_p99_ms",
+        "<=",
+        1.0,
+        "ms",
     ),
     Target("operator_cpu", "operator CPU (one core)", "operator_cpu_pct", "<=", 50.0, "%"),
     Target("remote_cpu", "remote CPU (one core)", "remote_cpu_pct", "<=", 50.0, "%"),
@@ -244,12 +264,41 @@ def _sum(*parts: float | None) -> float | None:
     return float(sum(p for p in parts if p is not None))
 
 
+def receive_latency_ms(
+    tap: Mapping[str, Any] | None, direction: str, kind: int, stats: Mapping[str, Any]
+) -> np.ndarray:
+    """Per kinematic sample, the daemon's arrival stamp minus the moment the emulator handed
+    the datagram to the socket (ms; one host, one monotonic clock): the emulator's tap rows of
+    ``direction`` and ``kind`` joined with the receiver's ``arrivals`` by sequence number
+    (the last hand-off of a seq, if the sender restarted and sent it twice)."""
+    rows = (tap or {}).get(direction) or {}
+    arrivals = stats.get("arrivals") or {}
+    sent = {
+        int(q): int(t)
+        for k, q, t in zip(
+            rows.get("kind", ()), rows.get("seq", ()), rows.get("sent_ns", ()), strict=True
+        )
+        if int(k) == kind
+    }
+    out = [
+        (int(a) - sent[int(q)]) / 1e6
+        for q, a in zip(arrivals.get("seq", ()), arrivals.get("arrival_ns", ()), strict=True)
+        if int(q) in sent
+    ]
+    return np.asarray(out, dtype=float)
+
+
+def _p99(values: np.ndarray) -> float | None:
+    return float(np.percentile(values, 99)) if values.size else None
+
+
 def demo_figures(
     operator_stats: Mapping[str, Any],
     remote_stats: Mapping[str, Any],
     score: Mapping[str, Any],
     loops: Mapping[str, Any],
     cpu_pct: Mapping[str, float | None],
+    tap: Mapping[str, Any] | None = None,
 ) -> dict[str, float | None]:
     """The figures the targets read, from the daemons' stats JSONs, the drawing score,
     :func:`bench.loops.analyse` metrics and the CPU meter (``{"operator": %, "remote": %,
@@ -277,6 +326,8 @@ def demo_figures(
         "operator_tick_p99_us": finite(op_p.get("step_p99_us")),
         "remote_tick_p50_us": finite(rem_p.get("step_p50_us")),
         "remote_tick_p99_us": finite(rem_p.get("step_p99_us")),
+        "remote_rx_p99_ms": _p99(receive_latency_ms(tap, "a_to_b", KIND_OPERATOR, remote_stats)),
+        "operator_rx_p99_ms": _p99(receive_latency_ms(tap, "b_to_a", KIND_REMOTE, operator_stats)),
     }
     for key in (
         "coverage_2mm_pct",

@@ -55,6 +55,13 @@ def proxy(
             "duplication or reordering (so zenoh's UDP link handshake completes)"
         ),
     ] = 0.0,
+    tap_json: Annotated[
+        Path | None,
+        typer.Option(
+            help="at exit, JSON of when each UDP datagram carrying a teleop kinematic sample "
+            "was handed to the socket (for the receive-latency measurement)"
+        ),
+    ] = None,
     tcp_loss: Annotated[
         str | None,
         typer.Option(
@@ -87,6 +94,7 @@ def proxy(
         ready_file=ready_file,
         live=not quiet,
         warmup_s=warmup_s,
+        tap_json=tap_json,
     )
     asyncio.run(run(cfg))
 

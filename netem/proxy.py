@@ -44,6 +44,7 @@ import signal
 import socket
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
@@ -55,9 +56,14 @@ from netem.config import Profile
 from netem.model import Link, LinkDirection, Warmup, derive_seed
 from shared.config import Frozen
 from shared.errors import ConfigError, TransportError
+from shared.wire.kinematic import find_sample_tail
 
 Addr = tuple[str, int]
 IMMEDIATE_NS = 30_000  # a packet due within 30 µs is sent from the receiving callback
+# UDP receive buffers: an in-order link releases held datagrams in bursts, and a loaded
+# machine can stall the loop for tens of ms; the default ~208 KiB holds only ~90 datagrams
+# of 1.4 kB (the kernel caps the request at net.core.rmem_max)
+UDP_RCVBUF_BYTES = 4 * 1024 * 1024
 PR_SET_TIMERSLACK = 29
 STREAM_CHUNK_BYTES = 65536
 STREAM_PENDING_LIMIT_BYTES = 4 * 1024 * 1024
@@ -112,6 +118,11 @@ class ProxyConfig(Frozen):
         ge=0.0,
         description="after the first packet, this long with the profile's delay but no loss, "
         "duplication or reordering (links establish before impairments start)",
+    )
+    tap_json: Path | None = Field(
+        default=None,
+        description="at exit, JSON of when each UDP datagram carrying a teleop kinematic "
+        "sample was handed to the socket (direction, kind, seq, ns): the receive-latency tap",
     )
 
 
@@ -250,6 +261,36 @@ def _json_safe(value: Any) -> Any:
 # forwarders
 
 
+class KinematicTap:
+    """When each forwarded UDP datagram that ends in a teleop kinematic sample was handed to
+    the socket (``CLOCK_MONOTONIC`` ns, right after ``send`` returned), with the sample's kind
+    and sequence number, per direction. On one host the daemons' arrival stamps are on the
+    same clock, so joining them by (kind, seq) gives the time a sample spent between the
+    socket and the daemon (``teleop-bench demo`` reports it). Bounded: the last ``capacity``
+    per direction."""
+
+    def __init__(self, capacity: int = 120_000) -> None:
+        self._rows: dict[str, deque[tuple[int, int, int]]] = {
+            "a_to_b": deque(maxlen=capacity),
+            "b_to_a": deque(maxlen=capacity),
+        }
+
+    def record(self, direction: str, data: bytes, sent_ns: int) -> None:
+        found = find_sample_tail(data)
+        if found is not None:
+            self._rows[direction].append((found[0], found[2], sent_ns))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            d: {
+                "kind": [r[0] for r in rows],
+                "seq": [r[1] for r in rows],
+                "sent_ns": [r[2] for r in rows],
+            }
+            for d, rows in self._rows.items()
+        }
+
+
 class _Forwarder:
     proto: Literal["udp", "tcp"]
 
@@ -299,6 +340,7 @@ class UdpForwarder(_Forwarder):
         self._loop: asyncio.AbstractEventLoop | None = None
         self._sock: socket.socket | None = None
         self._upstream: dict[Any, socket.socket] = {}
+        self.tap: KinematicTap | None = None
 
     def clients(self) -> int:
         return len(self._upstream)
@@ -306,6 +348,7 @@ class UdpForwarder(_Forwarder):
     def open(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
         sock = socket.socket(_family(self.listen[0]), socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
         try:
             sock.bind(self.listen)
         except OSError as err:
@@ -335,6 +378,7 @@ class UdpForwarder(_Forwarder):
         up = self._upstream.get(client)
         if up is None:
             up = socket.socket(_family(self.target[0]), socket.SOCK_DGRAM)
+            up.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
             up.setblocking(False)
             up.connect(self.target)
             self._upstream[client] = up
@@ -355,7 +399,7 @@ class UdpForwarder(_Forwarder):
                 self.up.send_errors += 1  # e.g. ICMP port unreachable reported on the socket
                 return
             up = self._upstream_for(client)
-            self._forward(self.up, data, _sender(up.send, data, self.up))
+            self._forward(self.up, data, _sender(up.send, data, self.up, self.tap, "a_to_b"))
 
     def _on_reply(self, client: Any, up: socket.socket) -> None:
         sock = self._sock
@@ -369,7 +413,9 @@ class UdpForwarder(_Forwarder):
             except OSError:
                 self.down.send_errors += 1  # target port unreachable
                 return
-            self._forward(self.down, data, _sender_to(sock, data, client, self.down))
+            self._forward(
+                self.down, data, _sender_to(sock, data, client, self.down, self.tap, "b_to_a")
+            )
 
     def _forward(self, flow: FlowStats, data: bytes, send: Callable[[], None]) -> None:
         now = time.monotonic_ns()
@@ -382,24 +428,34 @@ class UdpForwarder(_Forwarder):
                 self.scheduler.schedule(t, send)
 
 
-def _sender(send: Callable[[bytes], int], data: bytes, flow: FlowStats) -> Callable[[], None]:
+def _sender(
+    send: Callable[[bytes], int],
+    data: bytes,
+    flow: FlowStats,
+    tap: KinematicTap | None = None,
+    direction: str = "a_to_b",
+) -> Callable[[], None]:
     def run() -> None:
         try:
             send(data)
         except OSError:
             flow.send_errors += 1
+            return
+        if tap is not None:
+            tap.record(direction, data, time.monotonic_ns())
 
     return run
 
 
-def _sender_to(sock: socket.socket, data: bytes, addr: Any, flow: FlowStats) -> Callable[[], None]:
-    def run() -> None:
-        try:
-            sock.sendto(data, addr)
-        except OSError:
-            flow.send_errors += 1
-
-    return run
+def _sender_to(
+    sock: socket.socket,
+    data: bytes,
+    addr: Any,
+    flow: FlowStats,
+    tap: KinematicTap | None = None,
+    direction: str = "b_to_a",
+) -> Callable[[], None]:
+    return _sender(lambda d: sock.sendto(d, addr), data, flow, tap, direction)
 
 
 class TcpForwarder(_Forwarder):
@@ -539,10 +595,13 @@ class Proxy:
         self.scheduler = DeliveryScheduler()
         self.forwarders: list[UdpForwarder | TcpForwarder] = []
         self.warmup = Warmup(round(cfg.warmup_s * 1e9))  # one clock for every forwarder
+        self.tap = KinematicTap() if cfg.tap_json is not None else None
         for i, spec in enumerate(cfg.udp):
             listen, target = parse_forward(spec)
             link = Link(cfg.profile, derive_seed(cfg.seed, f"udp:{i}"))
-            self.forwarders.append(UdpForwarder(listen, target, link, self.scheduler, self.warmup))
+            fwd = UdpForwarder(listen, target, link, self.scheduler, self.warmup)
+            fwd.tap = self.tap
+            self.forwarders.append(fwd)
         for i, spec in enumerate(cfg.tcp):
             listen, target = parse_forward(spec)
             link = Link(cfg.profile, derive_seed(cfg.seed, f"tcp:{i}"))
@@ -670,6 +729,8 @@ async def serve(proxy: Proxy, stop: asyncio.Event) -> dict[str, Any]:
         snap = proxy.snapshot()
         if cfg.stats_json is not None:
             write_json_atomic(cfg.stats_json, snap)
+        if cfg.tap_json is not None and proxy.tap is not None:
+            write_json_atomic(cfg.tap_json, proxy.tap.to_json())
     return snap
 
 

@@ -132,6 +132,7 @@ def _stats(*, remote_rate_hz: float = 999.9) -> tuple[dict[str, Any], dict[str, 
         "counters": {"kin_received": 10_000, "alarms": 0},
         "twin_in_rows": rows_twin,
         "loop_a_sample_ms": [0.05] * 100,
+        "arrivals": {"seq": list(range(100)), "arrival_ns": [i * ms + 300_000 for i in range(100)]},
     }
     rem = {
         "period": {**period, "rate_hz": remote_rate_hz, "step_p50_us": 120.0},
@@ -140,8 +141,18 @@ def _stats(*, remote_rate_hz: float = 999.9) -> tuple[dict[str, Any], dict[str, 
         "controller_hz": 250.0,
         "loop_b_rows": rows_b,
         "loop_c_ms": {"sample": [1.0] * 100},
+        "arrivals": {"seq": list(range(100)), "arrival_ns": [i * ms + 200_000 for i in range(100)]},
     }
     return op, rem
+
+
+def _tap(n: int = 100) -> dict[str, Any]:
+    """The emulator's hand-off times of the samples in :func:`_stats`' arrivals (at i ms)."""
+    ms = 1_000_000
+    return {
+        "a_to_b": {"kind": [1] * n, "seq": list(range(n)), "sent_ns": [i * ms for i in range(n)]},
+        "b_to_a": {"kind": [2] * n, "seq": list(range(n)), "sent_ns": [i * ms for i in range(n)]},
+    }
 
 
 def _result(tmp_path: Path, **kw: float) -> LiveResult:
@@ -150,7 +161,15 @@ def _result(tmp_path: Path, **kw: float) -> LiveResult:
     ink = densify(pattern_polyline(cond), gap_m=None)
     ink = ink[np.isfinite(ink).all(axis=1)]
     return LiveResult(
-        tmp_path, ink, np.full(len(ink), 2.0), ink, np.full(len(ink), 2.0), op, rem, None
+        tmp_path,
+        ink,
+        np.full(len(ink), 2.0),
+        ink,
+        np.full(len(ink), 2.0),
+        op,
+        rem,
+        None,
+        proxy_tap=_tap(),
     )
 
 
@@ -164,8 +183,10 @@ def test_demo_figures_read_every_target_figure() -> None:
         "force_mean_n": 2.0,
     }
     loops = {"loop_b_p50_ms": 19.0}
-    figs = demo_figures(op, rem, score, loops, {k: v["cpu_pct"] for k, v in CPU_OK.items()})
+    figs = demo_figures(op, rem, score, loops, {k: v["cpu_pct"] for k, v in CPU_OK.items()}, _tap())
     assert figs["loop_b_physical_ms"] == pytest.approx(10.0 + 4.0 + 4.0 + 4.0)
+    assert figs["remote_rx_p99_ms"] == pytest.approx(0.2)
+    assert figs["operator_rx_p99_ms"] == pytest.approx(0.3)
     assert figs["operator_late_lost_pct"] == pytest.approx(0.05)
     assert figs["remote_late_lost_pct"] == pytest.approx(0.02)
     assert figs["remote_tick_p50_us"] == 120.0 and figs["operator_tick_p99_us"] == 200.0
@@ -244,3 +265,14 @@ def test_demo_command_exit_status_follows_the_targets(
     r = CliRunner().invoke(app, ["demo", "--duration-s", "5", "--out", str(out)])
     assert r.exit_code == expected, r.output
     assert json.loads((out / "summary.json").read_text())["passed"] is (expected == 0)
+
+
+def test_receive_latency_joins_the_tap_with_the_arrivals_by_kind_and_seq() -> None:
+    from bench.targets import receive_latency_ms
+
+    tap = {"a_to_b": {"kind": [1, 1, 2, 1], "seq": [5, 6, 6, 7], "sent_ns": [0, 10, 999, 20]}}
+    stats = {"arrivals": {"seq": [6, 7, 8], "arrival_ns": [1_000_010, 2_000_020, 5]}}
+    lat = receive_latency_ms(tap, "a_to_b", 1, stats)
+    assert lat.tolist() == [1.0, 2.0]  # seq 6 of kind 1 (not the kind-2 row), seq 7; 8 unmatched
+    assert receive_latency_ms(None, "a_to_b", 1, stats).size == 0
+    assert receive_latency_ms(tap, "b_to_a", 2, stats).size == 0

@@ -246,6 +246,36 @@ def version_matches(wire_version: int, version: int) -> bool:
     return (wire_version & 0xFFFF) == (version & 0xFFFF)
 
 
+_RM_OPTIONAL = RM_HAS_VELOCITIES | RM_HAS_TORQUE
+
+
+def find_sample_tail(data: bytes) -> tuple[int, int, int] | None:
+    """(kind, session tag, sequence number) of a kinematic sample that ends ``data``, or None.
+
+    For measurement only (the emulator's tap): a zenoh express frame carries one message
+    whose payload comes last, so a datagram holding one of our samples ends with it. Every
+    (kind, optional parts, object count) whose sample would end exactly at the end of
+    ``data`` is tried, fewest objects first; its header must say the same."""
+    end = len(data)
+    opt = (0, RM_HAS_VELOCITIES, RM_HAS_TORQUE, RM_HAS_VELOCITIES | RM_HAS_TORQUE)
+    for n in range(MAX_OBJECTS + 1):
+        if end < OP_FIXED_SIZE + OBJ_SIZE * n:
+            return None
+        for kind, parts in ((KIND_OPERATOR, 0), *((KIND_REMOTE, o) for o in opt)):
+            start = end - encoded_size(kind, n, parts)
+            if (
+                start < 0
+                or data[start] != KINEMATIC_VERSION
+                or data[start + 1] != kind
+                or data[start + 3] != n
+                or (kind == KIND_REMOTE and data[start + 2] & _RM_OPTIONAL != parts)
+            ):
+                continue
+            tag = data[start + 4] | (data[start + 5] << 8)
+            return kind, tag, int.from_bytes(data[start + 6 : start + 10], "little")
+    return None
+
+
 def encoded_size(kind: int, n_objects: int, flags: int = 0) -> int:
     """Bytes of an encoded kinematic sample of ``kind`` with ``n_objects`` objects.
 
