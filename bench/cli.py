@@ -23,6 +23,7 @@ SUITES: tuple[str, ...] = (
     "loops",
     "demo",
     "profile",
+    "ticks",
 )
 
 app = typer.Typer(

@@ -285,6 +285,88 @@ def check_targets(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     return lines
 
 
+AGREEMENT_MM = 0.3  # with the algorithm, live and simulated mean errors agree within this
+
+
+def _nominal(rows: Sequence[Mapping[str, Any]], mode: str) -> list[Mapping[str, Any]]:
+    """The rows of ``mode`` without loss or measurement delay (the delay sweep's cells)."""
+    return [
+        r
+        for r in rows
+        if r.get("mode") == mode and not r.get("loss_pct") and not r.get("measurement_delay_ms")
+    ]
+
+
+def _finite(value: Any) -> float | None:
+    if value is None or isinstance(value, bool):
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if np.isfinite(v) else None
+
+
+def live_vs_sim(
+    live_rows: Sequence[Mapping[str, Any]], sim_rows: Sequence[Mapping[str, Any]]
+) -> list[dict[str, Any]]:
+    """Per network delay of the live sweep (no loss, no measurement delay), the live and the
+    simulated cells with the algorithm on and off, and the target "with the algorithm, live
+    and simulated mean errors agree within :data:`AGREEMENT_MM`": ``met`` only when both
+    mean errors exist and ``|live - sim| <= AGREEMENT_MM`` (a missing figure is MISSED).
+    The delays are the live sweep's (the simulated rows may hold more); without any live row,
+    the simulated delays, each MISSED."""
+    live = {(r["network_delay_ms"], bool(r["algorithm"])): r for r in _nominal(live_rows, "live")}
+    sim = {(r["network_delay_ms"], bool(r["algorithm"])): r for r in _nominal(sim_rows, "sim")}
+    delays = sorted({d for d, _ in live} or {d for d, _ in sim})
+    out = []
+    for d in delays:
+        lv, sm = (
+            _finite((live.get((d, True)) or {}).get("mean_error_mm")),
+            _finite((sim.get((d, True)) or {}).get("mean_error_mm")),
+        )
+        diff = None if lv is None or sm is None else lv - sm
+        out.append(
+            {
+                "network_delay_ms": d,
+                "live_on": live.get((d, True)),
+                "live_off": live.get((d, False)),
+                "sim_on": sim.get((d, True)),
+                "sim_off": sim.get((d, False)),
+                "live_minus_sim_mm": diff,
+                "met": diff is not None and abs(diff) <= AGREEMENT_MM,
+            }
+        )
+    return out
+
+
+def agreement_lines(cells: Sequence[Mapping[str, Any]]) -> list[str]:
+    """One line per delay: the live-vs-sim agreement target, met or MISSED."""
+    lines = []
+    for c in cells:
+        lv = _finite((c["live_on"] or {}).get("mean_error_mm"))
+        sm = _finite((c["sim_on"] or {}).get("mean_error_mm"))
+        diff = c["live_minus_sim_mm"]
+        lines.append(
+            f"with algorithm at {c['network_delay_ms']:g} ms: live mean "
+            f"{'missing' if lv is None else f'{lv:.3f} mm'} vs simulated "
+            f"{'missing' if sm is None else f'{sm:.3f} mm'}, |live − sim| "
+            f"{'–' if diff is None else f'{abs(diff):.3f} mm'} (≤ {AGREEMENT_MM:g}) → "
+            f"{'met' if c['met'] else 'MISSED'}"
+        )
+    return lines
+
+
+def _failed_live_row(cond: Condition, err: Exception) -> dict[str, Any]:
+    """The row of a live condition whose session failed: every score missing, the error."""
+    from bench.scoring import DrawingScore
+
+    nan = {name: float("nan") for name in DrawingScore.__dataclass_fields__}
+    row = _row(cond, "live", nan)
+    row["error"] = f"{type(err).__name__}: {err}"[:500]
+    return row
+
+
 def register(app: typer.Typer) -> None:
     @app.command("drawing")
     def drawing(
@@ -325,7 +407,16 @@ def register(app: typer.Typer) -> None:
         ),
         seed: int = typer.Option(1, help="seed of the link model and observer noise"),
         live: bool = typer.Option(
-            False, "--live", help="run the daemons as processes over Zenoh through the proxy"
+            False,
+            "--live",
+            help="run the daemons as processes over Zenoh through the proxy (with --quick: "
+            "0 and 100 ms only, algorithm on/off, no loss)",
+        ),
+        with_sim: bool = typer.Option(
+            False,
+            "--with-sim",
+            help="--live: also run every condition in simulated time (first, in parallel "
+            "workers) so the result holds the simulated rows beside the live ones",
         ),
         live_warmup_s: float = typer.Option(
             2.0,
@@ -375,29 +466,41 @@ def register(app: typer.Typer) -> None:
             _bools(algorithm),
             _floats(loss),
         )
-        if quick:  # fewer conditions, drawn twice as fast
+        if with_sim and not live:
+            raise ConfigError("--with-sim adds the simulated rows to a --live run; use --live")
+        if quick and live:  # a live condition takes ~30 s: 4 of them, drawn twice as fast
+            delays, meas, losses = [0.0, 100.0], [0.0], [0.0]
+        elif quick:  # fewer conditions, drawn twice as fast
             delays, meas, losses = [0.0, 100.0, 200.0], [0.0], [0.0]
+        if quick:
             base = replace(
                 base, drawing_speed_m_s=max(drawing_speed_m_s, 0.1), side_m=min(side_m, 0.06)
             )
         conds = conditions(delays, meas, algs, [0.0], base)
-        lossy = [x for x in (losses if not quick else [50.0]) if x > 0]
+        lossy = [x for x in (losses if not quick or live else [50.0]) if x > 0]
         for m in models:
             conds += conditions([loss_delay_ms], [0.0], [True], lossy, replace(base, loss_model=m))
-        if quick:
+        if quick and not live:
             conds.append(replace(base, network_delay_ms=loss_delay_ms))
         conds = list(dict.fromkeys(conds))
         if live_tcp_loss not in {"retransmit", "none"}:
             raise ConfigError(f"--live-tcp-loss must be retransmit or none, got {live_tcp_loss!r}")
-        if live:
-            from bench.live import run_live_drawing
-
-            rows = [
-                run_live_drawing(c, warmup_s=live_warmup_s, tcp_loss=live_tcp_loss) for c in conds
-            ]
-        else:
+        failed = 0
+        rows: list[dict[str, Any]] = []
+        if not live or with_sim:
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 rows = list(pool.map(run_sim, conds))
+        if live:
+            from bench.live import run_live_drawing
+            from shared.errors import TeleopError
+
+            for c in conds:
+                try:
+                    rows.append(run_live_drawing(c, warmup_s=live_warmup_s, tcp_loss=live_tcp_loss))
+                except TeleopError as err:  # one failed session must not lose the sweep
+                    failed += 1
+                    typer.echo(f"live {c.label()}: FAILED: {err}", err=True)
+                    rows.append(_failed_live_row(c, err))
         for r in rows:
             typer.echo(
                 f"{r['mode']} delay {r['network_delay_ms']:>5g} ms meas {r['measurement_delay_ms']:>3g} ms "
@@ -405,12 +508,15 @@ def register(app: typer.Typer) -> None:
                 f"{r['mean_error_mm']} mm max {r['max_error_mm']} mm cover {r['coverage_2mm_pct']} % "
                 f"force {r['force_mean_n']}/{r['force_peak_n']} N ({r.get('wall_s')} s)"
                 + (
-                    f" udp dropped {r['udp_drop_pct']} % tcp retx {r['tcp_retx']}"
+                    f" udp dropped {r.get('udp_drop_pct')} % tcp retx {r.get('tcp_retx')}"
                     if r["mode"] == "live"
                     else ""
                 )
             )
         for line in check_targets(rows):
+            typer.echo(line)
+        agreement = live_vs_sim(rows, rows) if live and with_sim else []
+        for line in agreement_lines(agreement):
             typer.echo(line)
         if figures is not None:
             pts = pattern_polyline(base)
@@ -430,6 +536,19 @@ def register(app: typer.Typer) -> None:
                 (r["mean_error_mm"] or np.nan for r in off), default=np.nan
             ),
         }
+        if live:
+            live_on = [r for r in _nominal(public, "live") if r["algorithm"]]
+            metrics["live_conditions_failed"] = float(failed)
+            metrics["live_max_mean_error_mm_algorithm_on"] = max(
+                (r["mean_error_mm"] or np.nan for r in live_on), default=np.nan
+            )
+        if agreement:
+            diffs = [
+                abs(c["live_minus_sim_mm"]) for c in agreement if c["live_minus_sim_mm"] is not None
+            ]
+            metrics["max_abs_live_minus_sim_mean_error_mm"] = max(diffs, default=np.nan)
+            metrics["agreement_met"] = float(sum(c["met"] for c in agreement))
+            metrics["agreement_checked"] = float(len(agreement))
         result = make_result(
             "drawing",
             quick=quick,
@@ -444,6 +563,7 @@ def register(app: typer.Typer) -> None:
                 "one_way": one_way,
                 "seed": seed,
                 "live": live,
+                "with_sim": with_sim,
                 "live_warmup_s": live_warmup_s if live else None,
                 "live_tcp_loss": live_tcp_loss if live else None,
                 "board": asdict(board),
@@ -456,3 +576,6 @@ def register(app: typer.Typer) -> None:
         )
         print_metrics(result)
         write_json(result, json_path)
+        if failed:
+            typer.echo(f"{failed} of {len(conds)} live conditions failed", err=True)
+            raise typer.Exit(1)

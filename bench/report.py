@@ -22,16 +22,38 @@ import typer
 
 from bench.results import git_commit, machine
 
-# suite -> extra flags for the report run (E1–E6 of spec 07 plus the transport/rerun suites)
+# the live drawing sweep beside the simulated one: the same conditions (5g-single, these
+# delays, algorithm on/off, no loss, no measurement delay), the simulated rows in its result
+LIVE_DRAWING_PROFILE = "5g-single"
+LIVE_DRAWING_DELAYS_MS = "0,25,50,100,150,200"
+
+# suite -> extra flags for the report run (E1–E6 of spec 07, the transport/rerun suites, the
+# live drawing sweep and the daemons' tick/CPU figures); rendered in this order
 REPORT_SUITES: dict[str, list[str]] = {
     "transport": [],
     "netem": [],
     "loops": [],
     "drawing": ["--loss", "10,25,50", "--loss-model", "bernoulli,gilbert-elliott"],
+    "drawing-live": [
+        "--live",
+        "--with-sim",
+        "--profile",
+        LIVE_DRAWING_PROFILE,
+        "--network-delay-ms",
+        LIVE_DRAWING_DELAYS_MS,
+        "--measurement-delay-ms",
+        "0",
+        "--algorithm",
+        "on,off",
+    ],
     "monitor": [],
     "rerun": [],
     "operator": [],
+    "ticks": [],
 }
+
+# suite -> the teleop-bench command that produces it (default: the suite's own name)
+SUITE_COMMANDS: dict[str, str] = {"drawing-live": "drawing"}
 
 TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
     # suite: (metric, comparison, bound, what) — checked and printed, never hidden
@@ -67,13 +89,22 @@ TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
 }
 
 
-def _run_suite(suite: str, out_dir: Path, quick: bool, log: Path) -> tuple[bool, float, str]:
-    cmd = [sys.executable, "-m", "bench", suite, "--json", str(out_dir / f"{suite}.json")]
+def suite_argv(suite: str, out_dir: Path, quick: bool) -> list[str]:
+    """The ``teleop-bench`` arguments that produce ``out_dir/SUITE.json``."""
+    command = SUITE_COMMANDS.get(suite, suite)
+    argv = [command, "--json", str(out_dir / f"{suite}.json")]
     if quick:
-        cmd.append("--quick")
-    cmd += REPORT_SUITES.get(suite, [])
+        argv.append("--quick")
+    argv += REPORT_SUITES.get(suite, [])
     if suite == "drawing":
-        cmd += ["--figures", str(out_dir.parent / "figures")]
+        argv += ["--figures", str(out_dir.parent / "figures")]
+    if suite == "drawing-live":
+        argv += ["--figures", str(out_dir / "drawing-live")]
+    return argv
+
+
+def _run_suite(suite: str, out_dir: Path, quick: bool, log: Path) -> tuple[bool, float, str]:
+    cmd = [sys.executable, "-m", "bench", *suite_argv(suite, out_dir, quick)]
     started = time.monotonic()
     with log.open("a") as fh:
         fh.write(f"$ {shlex.join(cmd)}\n")
@@ -232,6 +263,178 @@ def _figures(suite: str, result: Mapping[str, Any], fig_dir: Path, stamp: str) -
     return made
 
 
+def _mm(row: Mapping[str, Any] | None, key: str, nd: int = 3) -> str:
+    v = _finite((row or {}).get(key))
+    return "–" if v is None else f"{v:.{nd}f}"
+
+
+def _finite(value: Any) -> float | None:
+    from bench.targets import finite
+
+    return finite(value)
+
+
+def live_drawing_sim_rows(
+    result: Mapping[str, Any], results_dir: Path
+) -> tuple[list[Mapping[str, Any]], str]:
+    """The simulated rows the live sweep is compared with, and where they come from: the
+    result's own (``drawing --live --with-sim``: the same conditions and profile), else the
+    simulated sweep's ``drawing.json`` (its profile may differ: said in the source)."""
+    rows = [r for r in result.get("rows") or [] if r.get("mode") == "sim"]
+    if rows:
+        return rows, "run by the same command with `--with-sim`: same conditions, same profile"
+    path = results_dir / "drawing.json"
+    if not path.exists():
+        return [], "no simulated rows (neither `--with-sim` nor docs/results/drawing.json)"
+    other = json.loads(path.read_text())
+    rows = [r for r in other.get("rows") or [] if r.get("mode", "sim") == "sim"]
+    prof = (other.get("params") or {}).get("profile")
+    return rows, f"simulated rows from docs/results/drawing.json (profile {prof})"
+
+
+def live_drawing_lines(result: Mapping[str, Any], results_dir: Path) -> list[str]:
+    """The drawing-live section: the agreement target per delay (met / MISSED), the live
+    and simulated cells side by side, and the live sessions' own figures."""
+    from bench.drawing import AGREEMENT_MM, agreement_lines, live_vs_sim
+
+    live_rows = [r for r in result.get("rows") or [] if r.get("mode") == "live"]
+    sim_rows, source = live_drawing_sim_rows(result, results_dir)
+    cells = live_vs_sim(live_rows, sim_rows)
+    prof = (result.get("params") or {}).get("profile")
+    lines = [
+        f"`teleop-bench drawing --live`: both daemons as processes over Zenoh through the "
+        f"`teleop-netem` proxy (profile `{prof}`, the delay added one-way in each direction), "
+        f"in real time; beside them the same conditions in simulated time ({source}). "
+        "Errors in mm, coverage in % of virtual ink with real ink within 2 mm.",
+        "",
+    ]
+    if not cells:
+        return [*lines, "No live or simulated rows in the result.", ""]
+    lines += [
+        "Targets:",
+        "",
+        *[f"- {line}" for line in agreement_lines(cells)],
+        "",
+        f"{sum(c['met'] for c in cells)} of {len(cells)} delays met (|live − sim| mean error "
+        f"with the algorithm ≤ {AGREEMENT_MM:g} mm).",
+        "",
+        "| delay (ms) | algorithm | sim mean | sim max | sim coverage | live mean | live max "
+        "| live coverage | live − sim mean | agree ≤ 0.3 mm |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        for alg in (True, False):
+            sim, live = c["sim_on" if alg else "sim_off"], c["live_on" if alg else "live_off"]
+            diff = None
+            lv, sm = (
+                _finite((live or {}).get("mean_error_mm")),
+                _finite((sim or {}).get("mean_error_mm")),
+            )
+            if lv is not None and sm is not None:
+                diff = lv - sm
+            verdict = ("**met**" if c["met"] else "**MISSED**") if alg else ""
+            lines.append(
+                f"| {c['network_delay_ms']:g} | {'on' if alg else 'off'} | {_mm(sim, 'mean_error_mm')} "
+                f"| {_mm(sim, 'max_error_mm')} | {_mm(sim, 'coverage_2mm_pct', 1)} "
+                f"| {_mm(live, 'mean_error_mm')} | {_mm(live, 'max_error_mm')} "
+                f"| {_mm(live, 'coverage_2mm_pct', 1)} "
+                f"| {'–' if diff is None else f'{diff:+.3f}'} | {verdict} |"
+            )
+    lines += [
+        "",
+        "Live sessions:",
+        "",
+        "| delay (ms) | algorithm | wall (s) | echo RTT p50 (ms) | UDP dropped (%) | TCP retx "
+        "| lost (operator / remote) | alarms | real / virtual ink points | error |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(live_rows, key=lambda r: (r["network_delay_ms"], not r["algorithm"])):
+        lines.append(
+            f"| {r['network_delay_ms']:g} | {'on' if r['algorithm'] else 'off'} "
+            f"| {_fmt(r.get('wall_s'))} | {_fmt(r.get('rtt_echo_p50_ms'))} "
+            f"| {_fmt(r.get('udp_drop_pct'))} | {_fmt(r.get('tcp_retx'))} "
+            f"| {_fmt(r.get('operator_lost'))} / {_fmt(r.get('remote_lost'))} "
+            f"| {_fmt(r.get('alarms'))} | {_fmt(r.get('real_ink_points'))} / "
+            f"{_fmt(r.get('virtual_ink_points'))} | {r.get('error') or ''} |"
+        )
+    lines.append("")
+    return lines
+
+
+def _live_drawing_figure(
+    result: Mapping[str, Any], results_dir: Path, fig_dir: Path, stamp: str
+) -> Path | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from bench.drawing import live_vs_sim
+
+    live_rows = [r for r in result.get("rows") or [] if r.get("mode") == "live"]
+    sim_rows, _ = live_drawing_sim_rows(result, results_dir)
+    cells = live_vs_sim(live_rows, sim_rows)
+    if not cells:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for key, label, style in (
+        ("sim_on", "simulated, algorithm on", ("tab:blue", "-", "o")),
+        ("live_on", "live, algorithm on", ("tab:blue", ":", "s")),
+        ("sim_off", "simulated, algorithm off", ("tab:red", "-", "o")),
+        ("live_off", "live, algorithm off", ("tab:red", ":", "s")),
+    ):
+        pts = [(c["network_delay_ms"], _finite((c[key] or {}).get("mean_error_mm"))) for c in cells]
+        xs = [d for d, v in pts if v is not None]
+        ys = [v for _, v in pts if v is not None]
+        if xs:
+            color, ls, marker = style
+            ax.plot(
+                xs,
+                ys,
+                color=color,
+                linestyle=ls,
+                marker=marker,
+                fillstyle="none" if key.startswith("live") else "full",
+                label=label,
+            )
+    ax.set_xlabel("added one-way network delay (ms)")
+    ax.set_ylabel("mean ink error, board frame (mm)")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(
+        f"drawing error vs delay, live vs simulated ({(result.get('params') or {}).get('profile')})",
+        fontsize=10,
+    )
+    fig.text(0.01, 0.01, stamp, fontsize=6)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    path = fig_dir / "error_vs_delay_live_sim.png"
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _custom_section(
+    suite: str, result: Mapping[str, Any], docs: Path, stamp: str
+) -> list[str] | None:
+    """The body of a suite rendered by its own tables (None: the generic tables)."""
+    if suite == "drawing-live":
+        lines = live_drawing_lines(result, docs / "results")
+        sub = docs / "results" / "drawing-live"  # its figures live beside its JSON
+        fig = _live_drawing_figure(result, docs / "results", sub, stamp)
+        if fig is not None:
+            lines += [f"![drawing-live](results/drawing-live/{fig.name})", ""]
+        for p in sorted(sub.glob("drawing_live_*.png")):
+            lines += [f"![{p.stem}](results/drawing-live/{p.name})", ""]
+        return lines
+    if suite == "ticks":
+        from bench.ticks import markdown_lines
+
+        return markdown_lines(result)
+    return None
+
+
 def render(docs: Path, runs: Mapping[str, tuple[bool, float, str]] | None = None) -> Path:
     """Write ``docs/RESULTS.md`` from ``docs/results/*.json``."""
     results_dir = docs / "results"
@@ -278,6 +481,10 @@ def render(docs: Path, runs: Mapping[str, tuple[bool, float, str]] | None = None
             f"params: `{json.dumps(result.get('params', {}))}`"
         )
         lines.append("")
+        custom = _custom_section(suite, result, docs, stamp)
+        if custom is not None:
+            lines += custom
+            continue
         checks = (
             _check(result.get("metrics", {}), suite)
             + _row_checks(suite, result.get("rows", []))
@@ -323,11 +530,18 @@ def register(app: typer.Typer) -> None:
             False, "--from-json", help="do not run anything; re-render from docs/results/*.json"
         ),
     ) -> None:
-        """Run E1–E6 (transport, netem, loops, drawing, monitor, rerun) and regenerate
-        docs/RESULTS.md with tables and PNG figures."""
+        """Run E1–E6 (transport, netem, loops, drawing, monitor, rerun), the live drawing
+        sweep (drawing-live), the operator suite and the daemons' tick/CPU figures (ticks),
+        and regenerate docs/RESULTS.md with tables and PNG figures."""
         results_dir = docs / "results"
         results_dir.mkdir(parents=True, exist_ok=True)
         runs: dict[str, tuple[bool, float, str]] = {}
+        unknown = [s for s in only if s not in REPORT_SUITES]
+        if unknown:
+            raise typer.BadParameter(
+                f"unknown suite {', '.join(unknown)}; known: {', '.join(REPORT_SUITES)}",
+                param_hint="--only",
+            )
         if not from_json:
             log = results_dir / "report.log"
             log.write_text("")
