@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydantic import Field
-from scipy.spatial.transform import Rotation
 
+from shared import quat as qt
 from shared.config import Frozen
 
 Vec3 = tuple[float, float, float]
@@ -91,8 +91,7 @@ class Observer:
                 pos = (pos[0] + float(n[0]), pos[1] + float(n[1]), pos[2] + float(n[2]))
             if cfg.orientation_noise_rad > 0.0:
                 rv = self._rng.normal(0.0, cfg.orientation_noise_rad, 3)
-                q = (Rotation.from_rotvec(rv) * Rotation.from_quat(quat)).as_quat()
-                quat = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+                quat = qt.mul(qt.from_rotvec(rv), quat)
             out[oid] = Observation(pos, quat, vel, t_ns)
         return out
 

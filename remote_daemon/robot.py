@@ -158,31 +158,35 @@ class CompliantMarker:
         if board is None:
             return MarkerContact(False, 0.0, (0.0, 0.0, 0.0), tip, (math.nan,) * 3)
         centre, rot, half = board
-        local = rot.T @ (tip_m - centre)
-        a_local = rot.T @ axis
-        depth = float(half[2] - local[2])  # below the surface along the normal
-        inside_xy = abs(local[0]) <= half[0] and abs(local[1]) <= half[1]
+        # plain floats: this runs every 1 ms tick (numpy on 3-vectors costs ~1 µs a call)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot.tolist()
+        cx, cy, cz = float(centre[0]), float(centre[1]), float(centre[2])
+        hx, hy, hz = float(half[0]), float(half[1]), float(half[2])
+        dx, dy, dz = tip[0] - cx, tip[1] - cy, tip[2] - cz
+        lx = r00 * dx + r10 * dy + r20 * dz  # local = Rᵀ (tip − centre)
+        ly = r01 * dx + r11 * dy + r21 * dz
+        lz = r02 * dx + r12 * dy + r22 * dz
+        ax, ay, az = float(axis[0]), float(axis[1]), float(axis[2])
+        alz = r02 * ax + r12 * ay + r22 * az  # the axis along the board normal
+        depth = hz - lz  # below the surface along the normal
+        inside_xy = abs(lx) <= hx and abs(ly) <= hy
         # below the surface but not through the board (a tip under the board is not contact)
-        if depth <= 0.0 or not inside_xy or depth > 2.0 * half[2] + self.config.max_compression_m:
-            lt = (float(local[0]), float(local[1]), float(local[2]))
-            return MarkerContact(False, 0.0, (0.0, 0.0, 0.0), tip, lt)
+        if depth <= 0.0 or not inside_xy or depth > 2.0 * hz + self.config.max_compression_m:
+            return MarkerContact(False, 0.0, (0.0, 0.0, 0.0), tip, (lx, ly, lz))
         # compress along the axis until the tip is on the surface
-        az = float(a_local[2])
-        s = depth / -az if az < -1e-6 else depth
+        s = depth / -alz if alz < -1e-6 else depth
         bottomed = s > self.config.max_compression_m
         s_eff = min(s, self.config.max_compression_m)
-        contact_local = local - s * a_local
-        world = centre + rot @ contact_local
-        f = self.config.stiffness_n_m * s_eff
-        fv = -axis * f
-        return MarkerContact(
-            True,
-            s,
-            (float(fv[0]), float(fv[1]), float(fv[2])),
-            (float(world[0]), float(world[1]), float(world[2])),
-            (float(contact_local[0]), float(contact_local[1]), float(contact_local[2])),
-            bottomed,
+        alx = r00 * ax + r10 * ay + r20 * az
+        aly = r01 * ax + r11 * ay + r21 * az
+        px, py, pz = lx - s * alx, ly - s * aly, lz - s * alz  # the contact, board frame
+        world = (
+            cx + r00 * px + r01 * py + r02 * pz,
+            cy + r10 * px + r11 * py + r12 * pz,
+            cz + r20 * px + r21 * py + r22 * pz,
         )
+        f = self.config.stiffness_n_m * s_eff
+        return MarkerContact(True, s, (-ax * f, -ay * f, -az * f), world, (px, py, pz), bottomed)
 
 
 # ----------------------------------------------------------------------------- sim robot

@@ -62,3 +62,44 @@ def test_hold_stops_commands_and_respects_limits() -> None:
     assert robot.commanded_speed_m_s == 0.0 and robot.holding
     assert np.linalg.norm(robot.state().tool_velocity_m_s) < 1e-4  # settled at the hold pose
     robot.close()
+
+
+def _contact_reference(m: CompliantMarker, tip, axis, board):  # type: ignore[no-untyped-def]
+    """The marker contact in numpy (the formulation the float version replaced)."""
+    centre, rot, half = board
+    local = rot.T @ (tip - centre)
+    a_local = rot.T @ axis
+    depth = float(half[2] - local[2])
+    inside = abs(local[0]) <= half[0] and abs(local[1]) <= half[1]
+    if depth <= 0.0 or not inside or depth > 2.0 * half[2] + m.config.max_compression_m:
+        return None
+    az = float(a_local[2])
+    s = depth / -az if az < -1e-6 else depth
+    contact_local = local - s * a_local
+    f = m.config.stiffness_n_m * min(s, m.config.max_compression_m)
+    return s, -axis * f, centre + rot @ contact_local, contact_local
+
+
+def test_marker_contact_matches_the_matrix_formulation_on_tilted_boards() -> None:
+    from scipy.spatial.transform import Rotation
+
+    m = CompliantMarker(MarkerConfig(stiffness_n_m=1000.0, max_compression_m=0.01))
+    rng = np.random.default_rng(11)
+    hits = 0
+    for _ in range(500):
+        rot = Rotation.from_rotvec(rng.normal(0, 0.15, 3)).as_matrix()
+        centre = np.array([0.4, 0.0, 0.1]) + rng.uniform(-0.1, 0.1, 3)
+        board = (centre, rot, np.array([0.15, 0.1, 0.005]))
+        axis = Rotation.from_rotvec(rng.normal(0, 0.2, 3)).apply([0.0, 0.0, -1.0])
+        tip = board[0] + rot @ np.array([*rng.uniform(-0.12, 0.12, 2), rng.uniform(-0.02, 0.01)])
+        c = m.contact(tip, axis, board)
+        ref = _contact_reference(m, tip, axis, board)
+        assert c.in_contact is (ref is not None)
+        if ref is not None:
+            hits += 1
+            s, f, world, local = ref
+            assert c.compression_m == pytest.approx(s, abs=1e-12)
+            np.testing.assert_allclose(c.force_n, f, atol=1e-9)
+            np.testing.assert_allclose(c.tip_world_m, world, atol=1e-12)
+            np.testing.assert_allclose(c.tip_board_m, local, atol=1e-12)
+    assert hits > 100
