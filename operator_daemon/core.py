@@ -101,6 +101,8 @@ from shared.wire.messages import (
 )
 
 MS = 1_000_000
+MAX_BUFFERED_MODEL = 100_000  # model messages kept while a snapshot is pending
+GAP_BACKOFF_MAX_MS = 10_000.0  # longest wait between gap-triggered snapshot requests
 DOMAIN = "operator"
 FORCE_ARROW_M_PER_N = 0.02  # the view draws 1 N as a 2 cm arrow
 log = logging.getLogger(__name__)
@@ -286,6 +288,8 @@ class OperatorCore:
         self._snapshot_pending = False
         self._snapshot_due_ns: int | None = 0  # late join: fetch at the first tick
         self._buffered: list[Any] = []
+        self._gap_backoff_ms = 0.0  # wait before the next gap-triggered snapshot (grows)
+        self._gap_request_after_ns = 0
         self._last_remote_ns: int | None = None
         self._start_ns: int | None = None
         self._mismatch_since_ns: int | None = None
@@ -301,6 +305,7 @@ class OperatorCore:
                 "model_applied",
                 "model_stale",
                 "gaps",
+                "gaps_dropped",
                 "snapshots_requested",
                 "snapshots_loaded",
                 "snapshot_failures",
@@ -347,7 +352,7 @@ class OperatorCore:
             timeout_s=self.config.snapshot_timeout_s,
         )
 
-    def _load_snapshot(self, snap: SceneSnapshot) -> None:
+    def _load_snapshot(self, snap: SceneSnapshot, now_ns: int) -> None:
         self.twin.load_snapshot(snap)
         self.updater.clear()
         for obj in self.twin.objects.values():
@@ -357,8 +362,11 @@ class OperatorCore:
         self._board_id = None
         self.counters["snapshots_loaded"] += 1
         buffered, self._buffered = self._buffered, []
+        gaps = self.counters["gaps_dropped"]
         for msg in buffered:
-            self._apply_model(msg, 0)
+            self._apply_model(msg, now_ns, replay=True)
+        if self.counters["gaps_dropped"] == gaps:
+            self._gap_backoff_ms = 0.0  # the snapshot closed every gap: recovery worked
 
     def _set_motion(self, object_id: int, motion: dict[str, Any] | None) -> None:
         if motion is None:
@@ -494,10 +502,18 @@ class OperatorCore:
                 fx, fy, fz = fx + mag * n[0], fy + mag * n[1], fz + mag * n[2]
         return _cap((fx, fy, fz), self._env_max_n)
 
-    def _apply_model(self, msg: Any, now_ns: int) -> None:
+    def _apply_model(self, msg: Any, now_ns: int, *, replay: bool = False) -> None:
+        """Fold one model message into the twin. A version gap buffers the message and asks
+        for one snapshot; a message that still gaps when replayed on top of the snapshot that
+        answered is dropped (counted ``gaps_dropped``), never buffered again, and the next
+        gap-triggered snapshot waits an exponentially growing back-off (so a message whose
+        version no snapshot will ever reach cannot start a request storm); a gap during the
+        back-off is buffered and recovered by one request when it ends."""
         if self._snapshot_pending:
-            if len(self._buffered) < 100_000:
+            if len(self._buffered) < MAX_BUFFERED_MODEL:
                 self._buffered.append(msg)
+            else:
+                self.counters["gaps_dropped"] += 1
             return
         res = self.twin.apply(msg)
         if res is ApplyResult.APPLIED:
@@ -511,7 +527,22 @@ class OperatorCore:
             self.counters["model_stale"] += 1
         else:
             self.counters["gaps"] += 1
-            self._buffered.append(msg)
+            if replay:  # still a gap on top of the snapshot that answered for it
+                self.counters["gaps_dropped"] += 1
+                self._gap_backoff_ms = min(
+                    GAP_BACKOFF_MAX_MS,
+                    max(self.config.snapshot_retry_ms, 2.0 * self._gap_backoff_ms),
+                )
+                self._gap_request_after_ns = now_ns + int(self._gap_backoff_ms * MS)
+                return
+            if len(self._buffered) < MAX_BUFFERED_MODEL:
+                self._buffered.append(msg)
+            else:
+                self.counters["gaps_dropped"] += 1
+            if now_ns < self._gap_request_after_ns:  # backing off: one request when it ends
+                if self._snapshot_due_ns is None:
+                    self._snapshot_due_ns = self._gap_request_after_ns
+                return
             self._request_snapshot(now_ns, "gap")
 
     # -- the tick ------------------------------------------------------------------------
@@ -736,7 +767,7 @@ class OperatorCore:
                 self.counters["snapshot_failures"] += 1
                 self._snapshot_due_ns = now_ns + int(self.config.snapshot_retry_ms * MS)
             else:
-                self._load_snapshot(snap)
+                self._load_snapshot(snap, now_ns)
         if self._snapshot_due_ns is not None and now_ns >= self._snapshot_due_ns:
             self._request_snapshot(now_ns, "late-join")
         for rec in self._model.drain():
@@ -748,7 +779,7 @@ class OperatorCore:
             if isinstance(msg, (ObjectAdded, ObjectRemoved, GeometryUpdate, ImpedanceUpdate)):
                 self._apply_model(msg, now_ns)
             elif isinstance(msg, SceneSnapshot):
-                self._load_snapshot(msg)
+                self._load_snapshot(msg, now_ns)
             else:
                 self.counters["malformed_dropped"] += 1
 

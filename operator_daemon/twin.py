@@ -179,8 +179,11 @@ class Twin:
         )
 
     def _remove_body(self, obj: TwinObject) -> None:
+        # PyBullet (3.2.7) never frees a collision shape once a body used it:
+        # removeCollisionShape after removeBody only warns "it is used" and "Remove body
+        # failed", and every create/remove of a body keeps ~1-4 kB. So the shape is left
+        # alone here, and rebuilds keep the bodies whose geometry did not change.
         p.removeBody(obj.body_id, physicsClientId=self.client)
-        p.removeCollisionShape(obj.shape_id, physicsClientId=self.client)
         self.by_body.pop(obj.body_id, None)
         self.generation += 1
 
@@ -241,10 +244,27 @@ class Twin:
         self.scene_version = None
 
     def load_snapshot(self, snapshot: SceneSnapshot) -> None:
-        """Rebuild the twin from scratch: exactly the snapshot's objects, versions and poses."""
-        self.clear()
+        """Rebuild the twin: exactly the snapshot's objects, versions and poses. An object
+        whose geometry is unchanged keeps its PyBullet body (moved, its other fields
+        replaced); the others are removed and created anew."""
+        kept: dict[int, TwinObject] = {}
         for msg in snapshot.objects:
-            self._add(msg)
+            old = self.objects.get(msg.object_id)
+            if old is None or old.geometry != msg.geometry or msg.object_id in kept:
+                continue
+            old.version, old.name, old.impedance = msg.version, msg.name, msg.impedance
+            old.static, old.motion = msg.static, msg.motion
+            kept[msg.object_id] = old
+            self.set_pose(msg.object_id, tuple(msg.position_m), tuple(msg.orientation_xyzw))  # type: ignore[arg-type]
+        for oid, obj in list(self.objects.items()):
+            if oid not in kept:
+                self._remove_body(obj)
+                del self.objects[oid]
+        self.by_body = {o.body_id: o for o in kept.values()}
+        for msg in snapshot.objects:
+            if msg.object_id not in kept:
+                self._add(msg)
+        self.generation += 1
         self.scene_version = snapshot.scene_version
         self.rebuilds += 1
 

@@ -442,3 +442,34 @@ def test_motion_laws_from_the_scene_reach_the_updater() -> None:
         assert core.counters["motion_laws"] == 1 and core.counters["bad_motion_laws"] == 1
     finally:
         core.close()
+
+
+def test_a_model_message_no_snapshot_can_close_starts_no_request_storm() -> None:
+    """Issue finding: one message with a version gap started an endless storm (35 892
+    snapshot requests in one run): it was re-buffered after every load. Now it is replayed
+    once on top of the snapshot that answered, dropped, and gap requests back off."""
+    net, remote, core = _setup()
+    _run(net, remote, core, 0, 300)
+    before = core.counters["snapshots_requested"]
+    forged = net.node("intruder").publisher(Keys(SESSION).model_updates, DataClass.MODEL)
+    from shared.wire.messages import encode_message
+
+    # version 1000 of object 1: no snapshot (version 3) will ever reach it
+    forged.put(encode_message(GeometryUpdate(1, 1000, Primitive.box(0.5, 0.5, 0.5))))
+    _run(net, remote, core, 300, 5000)
+    try:
+        assert core.counters["snapshots_requested"] - before == 1
+        assert core.counters["gaps_dropped"] == 1
+        assert core.twin.objects[1].version == 3  # the forged geometry was never applied
+        # again, and at once an ordinary gap (a lost update) inside the back-off: it is
+        # recovered by the one request at the end of the back-off, the forgery dropped again
+        forged.put(encode_message(GeometryUpdate(1, 2000, Primitive.box(0.5, 0.5, 0.5))))
+        _run(net, remote, core, 5300, 100)
+        remote.update(ImpedanceUpdate(1, 4, Impedance(500.0, 1.0, 0.1, 0.0)), lose=True)
+        remote.update(GeometryUpdate(1, 5, Primitive.box(0.15, 0.10, 0.01)))
+        _run(net, remote, core, 5400, 5000)
+        assert core.twin.objects[1].version == 5
+        assert core.counters["snapshots_requested"] - before == 3
+        assert core.counters["gaps_dropped"] == 2
+    finally:
+        core.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pybullet as p
 import pytest
 
@@ -80,3 +82,36 @@ def test_mesh_objects_and_nearest(twin: Twin) -> None:
     assert _ray_z(twin, 1.01, 0.01) == pytest.approx(0.08, abs=1e-6)
     assert [o.object_id for o in twin.nearest((0.35, 0.0, 0.1), 2)] == [1, 3]
     assert twin.find("tet") is twin.objects[3]
+
+
+def _rss_kb() -> int:
+    import os
+
+    with open(f"/proc/{os.getpid()}/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+def test_rebuilds_keep_unchanged_bodies_and_do_not_grow(twin: Twin) -> None:
+    """Issue finding: every rebuild leaked (PyBullet never frees a shape once a body used
+    it: 'Don't remove collision shape: it is used'), RSS 129 -> 477 MB in a snapshot storm.
+    A rebuild now keeps the bodies whose geometry is unchanged; only changed ones are new."""
+    snap = SceneSnapshot(1, (board(version=3), ball(version=1)))
+    twin.load_snapshot(snap)
+    bodies = {o: twin.objects[o].body_id for o in twin.objects}
+    shapes = {o: twin.objects[o].shape_id for o in twin.objects}
+    start = _rss_kb()
+    for k in range(2000):
+        moved = board(version=3 + k, position=(0.35, 0.001 * (k % 10), 0.05))
+        twin.load_snapshot(SceneSnapshot(1 + k, (moved, ball(version=1))))
+    grown_kb = _rss_kb() - start
+    assert {o: twin.objects[o].body_id for o in twin.objects} == bodies
+    assert {o: twin.objects[o].shape_id for o in twin.objects} == shapes
+    assert twin.objects[1].version == 2002 and twin.objects[1].position_m[1] == pytest.approx(0.009)
+    assert p.getNumBodies(physicsClientId=twin.client) == 2
+    assert grown_kb < 1024, grown_kb  # it was ~3.8 kB per object and rebuild: 15 MB here
+    # a changed geometry still gets a new body, where the ray sees it
+    bigger = replace(board(version=9000), geometry=Primitive.box(0.15, 0.10, 0.02))
+    twin.load_snapshot(SceneSnapshot(9000, (bigger, ball(version=1))))
+    assert twin.objects[1].shape_id != shapes[1] and twin.objects[2].shape_id == shapes[2]
+    assert _ray_z(twin, 0.35, 0.0) == pytest.approx(0.07)
+    assert len(twin.by_body) == 2 and p.getNumBodies(physicsClientId=twin.client) == 2
