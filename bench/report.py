@@ -263,6 +263,22 @@ def _figures(suite: str, result: Mapping[str, Any], fig_dir: Path, stamp: str) -
     return made
 
 
+def table_text(value: Any) -> str:
+    """``value`` as one Markdown table cell: whitespace (newlines) collapsed, pipes escaped."""
+    return " ".join(str(value or "").split()).replace("|", "\\|")
+
+
+def _delay_of(path: Path) -> float:
+    """The network delay in a drawing figure's name (``drawing_live_d150_m0_l0``)."""
+    for part in path.stem.split("_"):
+        if part.startswith("d"):
+            try:
+                return float(part[1:])
+            except ValueError:
+                pass
+    return math.inf
+
+
 def _mm(row: Mapping[str, Any] | None, key: str, nd: int = 3) -> str:
     v = _finite((row or {}).get(key))
     return "–" if v is None else f"{v:.{nd}f}"
@@ -355,7 +371,7 @@ def live_drawing_lines(result: Mapping[str, Any], results_dir: Path) -> list[str
             f"| {_fmt(r.get('udp_drop_pct'))} | {_fmt(r.get('tcp_retx'))} "
             f"| {_fmt(r.get('operator_lost'))} / {_fmt(r.get('remote_lost'))} "
             f"| {_fmt(r.get('alarms'))} | {_fmt(r.get('real_ink_points'))} / "
-            f"{_fmt(r.get('virtual_ink_points'))} | {r.get('error') or ''} |"
+            f"{_fmt(r.get('virtual_ink_points'))} | {table_text(r.get('error'))} |"
         )
     lines.append("")
     return lines
@@ -425,7 +441,7 @@ def _custom_section(
         fig = _live_drawing_figure(result, docs / "results", sub, stamp)
         if fig is not None:
             lines += [f"![drawing-live](results/drawing-live/{fig.name})", ""]
-        for p in sorted(sub.glob("drawing_live_*.png")):
+        for p in sorted(sub.glob("drawing_live_*.png"), key=lambda p: (_delay_of(p), p.name)):
             lines += [f"![{p.stem}](results/drawing-live/{p.name})", ""]
         return lines
     if suite == "ticks":

@@ -133,6 +133,8 @@ def _cell(verdict: tg.Verdict) -> str:
 def markdown_lines(result: Mapping[str, Any]) -> list[str]:
     """The report's section body: per run and daemon, each figure beside its target (met /
     MISSED), then per run the emulator's CPU, the background load and the machine's load."""
+    from bench.report import table_text
+
     rows = result.get("rows") or []
     if not rows:
         return ["No run in the result.", ""]
@@ -171,7 +173,7 @@ def markdown_lines(result: Mapping[str, Any]) -> list[str]:
             f"{', '.join(f'{_num(v, 0)} %' for v in bg) or '–'} | "
             f"{_num(row.get('loadavg_1m_before'), 2)} / {_num(row.get('loadavg_5m_before'), 2)} / "
             f"{_num(row.get('loadavg_15m_before'), 2)} | {row.get('cpus') or '–'} | "
-            f"{_num(row.get('cpu_window_s'))} s | {row.get('error') or ''} |"
+            f"{_num(row.get('cpu_window_s'))} s | {table_text(row.get('error'))} |"
         )
     lines.append("")
     return lines

@@ -104,9 +104,12 @@ def test_render_puts_the_live_table_beside_the_simulated_rows(tmp_path: Path) ->
         _row("live", 0.0, True, 0.2, wall_s=30.0, rtt_echo_p50_ms=12.0, udp_drop_pct=0.0),
         _row("live", 0.0, False, 2.5),
         _row("live", 100.0, True, 0.9),
-        {**_row("live", 100.0, False, None), "error": "LiveError: the remote wrote no stats"},
+        {**_row("live", 100.0, False, None), "error": "LiveError: no stats; tail:\nx | y"},
     ]
     _write(tmp_path, "drawing-live", _result(SIM[:4] + live, quick=True))
+    (tmp_path / "results" / "drawing-live").mkdir()
+    for name in ("drawing_live_d100_m0_l0.png", "drawing_live_d25_m0_l0.png"):
+        (tmp_path / "results" / "drawing-live" / name).write_bytes(b"")
     text = render(tmp_path).read_text()
     section = text.split("## drawing-live", 1)[1].split("\n## ", 1)[0]
     assert "- with algorithm at 0 ms: live mean 0.200 mm vs simulated 0.100 mm" in section
@@ -118,9 +121,10 @@ def test_render_puts_the_live_table_beside_the_simulated_rows(tmp_path: Path) ->
         section
     )
     assert "| 100 | off | 4.000 | 16.000 | 40.0 | – | – | 40.0 | – |  |" in section
-    assert "LiveError: the remote wrote no stats" in section
+    assert "| LiveError: no stats; tail: x \\| y |" in section  # one cell, one line
     assert (tmp_path / "results" / "drawing-live" / "error_vs_delay_live_sim.png").exists()
     assert "(results/drawing-live/error_vs_delay_live_sim.png)" in section
+    assert section.index("d25_m0_l0.png") < section.index("d100_m0_l0.png")  # by delay
     # the generic drawing section is not affected (it has no result here)
     assert "## drawing\n" in text
 
