@@ -155,7 +155,7 @@ class LiveOptions:
     seed: int = 1
     algorithm: bool = True
     measurement_delay_ms: float = 0.0
-    duration_s: float = 20.0  # the operator's --duration-s
+    duration_s: float = 20.0  # the session's length, from the operator's readiness
     board: Any = None  # bench.drawing.BoardMotion (None: the shipped scene)
     side_m: float = 0.10
     drawing_speed_m_s: float = 0.05
@@ -217,6 +217,11 @@ def _read_json(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
+#: the operator's own --duration-s is the session's plus this (a safety net: the session is
+#: ended by LiveSession.wait_operator, both daemons at once)
+OPERATOR_DURATION_MARGIN_S = 10.0
+
+
 def stop_child(child: ChildProcess, timeout_s: float = 15.0) -> int:
     """SIGINT (the daemons' clean shutdown: outputs written, session closed), wait, then
     SIGTERM, then SIGKILL; returns the exit code."""
@@ -276,6 +281,7 @@ class LiveSession:
         self.operator: ChildProcess | None = None
         self.remote_starts = 0
         self._started = 0.0
+        self._operator_ready = 0.0
 
     # -- argument lists -------------------------------------------------------------------
 
@@ -380,7 +386,7 @@ class LiveSession:
             "--connect",
             f"udp/{LOOPBACK}:{udp}",
             "--duration-s",
-            str(o.duration_s),
+            str(o.duration_s + OPERATOR_DURATION_MARGIN_S),
             "--virtual-ink-csv",
             str(f["virtual_ink"]),
             "--stats-json",
@@ -414,6 +420,7 @@ class LiveSession:
                 time.sleep(0.02)
         self.operator = ChildProcess(self.operator_argv())
         self._wait_line(self.operator, "teleop-operator: running session")
+        self._operator_ready = time.monotonic()
         return self
 
     def _wait_line(self, child: ChildProcess, prefix: str) -> None:
@@ -434,10 +441,19 @@ class LiveSession:
         return self.operator is not None and self.operator.proc.poll() is None
 
     def wait_operator(self, timeout_s: float | None = None) -> int:
-        """Wait for the operator to end its --duration-s; its exit code."""
+        """End the session ``duration_s`` after the operator came up; the operator's exit code.
+
+        At that moment both daemons get SIGINT together (:meth:`end_session`); the operator's
+        own ``--duration-s`` is only a safety net a little later. Letting the operator end on
+        its own first would leave the robot held by its watchdog, marker pressed on the
+        sliding board, for as long as the operator takes to exit: a stroke nobody drew."""
         if self.operator is None:
             raise LiveError("the session was not started")
-        timeout = timeout_s if timeout_s is not None else self.opts.duration_s + 60.0
+        end = self._operator_ready + self.opts.duration_s
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.operator.proc.wait(timeout=max(0.0, end - time.monotonic()))
+        self.end_session()
+        timeout = timeout_s if timeout_s is not None else 60.0
         try:
             code = self.operator.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -453,8 +469,16 @@ class LiveSession:
             self.remote.proc.wait()
             self.remote.stop()
 
+    def end_session(self) -> None:
+        """SIGINT to the operator and the remote together (their clean shutdown)."""
+        for child in (self.operator, self.remote):
+            if child is not None and child.proc.poll() is None:
+                child.proc.send_signal(signal.SIGINT)
+
     def stop(self) -> None:
-        """Stop every child still running: operator, then remote, then proxy."""
+        """Stop every child still running: both daemons at once (:meth:`end_session`), each
+        waited for, then the proxy."""
+        self.end_session()
         for child in (self.operator, self.remote, self.proxy):
             if child is not None:
                 stop_child(child)
