@@ -210,6 +210,7 @@ def demo_options(
     duration_s: float | None = None,
     seed: int = 1,
     viz_rrd: bool = True,
+    sched_fifo_priority: int | None = None,
 ) -> Any:
     """The demo's :class:`bench.live.LiveOptions` (also what ``teleop-bench profile`` runs)."""
     from bench.drawing import BoardMotion
@@ -228,6 +229,7 @@ def demo_options(
         drawing_speed_m_s=drawing_speed_m_s,
         session="demo",
         viz_rrd=viz_rrd,
+        sched_fifo_priority=sched_fifo_priority,
     )
 
 
@@ -407,6 +409,15 @@ def register(app: typer.Typer) -> None:
                 f"until they stop (the rate target is then {tg.LOADED_RATE_HZ:g} Hz)",
             ),
         ] = 0,
+        sched_fifo: Annotated[
+            int | None,
+            typer.Option(
+                min=1,
+                max=99,
+                help="run both daemons SCHED_FIFO at this priority (every thread of each "
+                "process; needs root or CAP_SYS_NICE)",
+            ),
+        ] = None,
         out: Annotated[
             Path | None, typer.Option(help="output directory (default runs/demo-<timestamp>)")
         ] = None,
@@ -432,6 +443,7 @@ def register(app: typer.Typer) -> None:
             side_m=side_m,
             duration_s=duration_s,
             seed=seed,
+            sched_fifo_priority=sched_fifo,
         )
         console.print(
             f"[bold]teleop demo[/]: remote + teleop-netem ({profile}"

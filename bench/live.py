@@ -31,6 +31,7 @@ import contextlib
 import csv
 import json
 import math
+import os
 import shutil
 import signal
 import subprocess
@@ -169,6 +170,9 @@ class LiveOptions:
     # unless the profile says otherwise); "none" limits the loss to the UDP link
     tcp_loss: str | None = None
     jitter_mode: str | None = None  # both daemons' jitter.mode ("passthrough": no buffer)
+    # both daemons' realtime.sched_fifo_priority (every thread of the process SCHED_FIFO:
+    # a thread holding the GIL is then never preempted by ordinary load); None: normal
+    sched_fifo_priority: int | None = None
     # a reference path t_s,x_m,y_m,z_m[,engage] the operator draws instead of the pattern,
     # in the twin board's frame (device.kind = "csv", csv_frame = "board", as bench.sim does)
     csv_path: str | None = None
@@ -220,6 +224,19 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 #: the operator's own --duration-s is the session's plus this (a safety net: the session is
 #: ended by LiveSession.wait_operator, both daemons at once)
 OPERATOR_DURATION_MARGIN_S = 10.0
+
+
+def fifo_process(pid: int, priority: int) -> bool:
+    """Every thread of process ``pid`` SCHED_FIFO at ``priority``; False if the OS refused
+    (no root / CAP_SYS_NICE). Threads started later inherit it from the one that starts them."""
+    try:
+        param = os.sched_param(priority)
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with contextlib.suppress(ProcessLookupError):
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+    except (OSError, AttributeError):
+        return False
+    return True
 
 
 def stop_child(child: ChildProcess, timeout_s: float = 15.0) -> int:
@@ -308,6 +325,8 @@ class LiveSession:
         rcfg: dict[str, Any] = {"observer": {"seed": o.seed}}
         if o.jitter_mode is not None:
             rcfg["jitter"] = {"mode": o.jitter_mode}
+        if o.sched_fifo_priority is not None:
+            rcfg["realtime"] = {"sched_fifo_priority": o.sched_fifo_priority}
         f["remote_config"].write_text(to_toml(rcfg))
         argv = [
             *_cli("remote_daemon.cli"),
@@ -370,6 +389,8 @@ class LiveSession:
         ocfg: dict[str, Any] = {"device": device}
         if o.jitter_mode is not None:
             ocfg["jitter"] = {"mode": o.jitter_mode}
+        if o.sched_fifo_priority is not None:
+            ocfg["realtime"] = {"sched_fifo_priority": o.sched_fifo_priority}
         f["operator_config"].write_text(to_toml(ocfg))
         tcp, udp = (
             (self.remote_tcp, self.remote_udp) if o.direct else (self.proxy_tcp, self.proxy_udp)
@@ -413,6 +434,10 @@ class LiveSession:
         self.start_remote()
         if not self.opts.direct:
             self.proxy = ChildProcess(self.proxy_argv())
+            if self.opts.sched_fifo_priority is not None:
+                # the emulator stands for the network, which the endpoints' CPU load never
+                # delays: one priority above the daemons, or they starve its delivery thread
+                fifo_process(self.proxy.proc.pid, self.opts.sched_fifo_priority + 1)
             deadline = time.monotonic() + READY_TIMEOUT_S
             while not self.files["proxy_ready"].exists():
                 if self.proxy.proc.poll() is not None or time.monotonic() > deadline:
