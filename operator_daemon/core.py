@@ -96,6 +96,7 @@ from shared.wire.messages import (
     SessionStop,
     SnapshotRequest,
     Status,
+    decode_expected,
     decode_message,
     encode_message,
 )
@@ -694,13 +695,8 @@ class OperatorCore:
 
     def _drain_status(self, now_ns: int) -> None:
         for rec in self._status.drain():
-            try:
-                msg = decode_message(rec.payload)
-            except WireError:
-                self.counters["malformed_dropped"] += 1
-                continue
-            if not isinstance(msg, Status):
-                self.counters["malformed_dropped"] += 1
+            msg = decode_expected(rec.payload, Status, self.counters)
+            if msg is None:
                 continue
             self.counters["status_messages"] += 1
             self.remote_status = msg

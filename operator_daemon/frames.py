@@ -7,12 +7,14 @@ the wire format. Plain tuples of floats are several times faster than numpy for 
     transform_point(pose, p)        pose ∘ p        (a point in the pose's frame → world)
     inverse_transform_point(pose, p) pose⁻¹ ∘ p     (a world point → the pose's frame)
     compose(a, b)                    a ∘ b
-    quat_mul, quat_conj, quat_rotate, quat_angle, slerp, quat_from_axis_angle
+    quat_mul, quat_conj, quat_rotate (shared.quat's), quat_angle, slerp, quat_from_axis_angle
 """
 
 from __future__ import annotations
 
 import math
+
+from shared import quat as qt
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
@@ -22,36 +24,10 @@ IDENTITY_Q: Quat = (0.0, 0.0, 0.0, 1.0)
 IDENTITY_POSE: Pose = ((0.0, 0.0, 0.0), IDENTITY_Q)
 
 
-def quat_mul(a: Quat, b: Quat) -> Quat:
-    """Hamilton product a·b (apply b first, then a)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    )
-
-
-def quat_conj(q: Quat) -> Quat:
-    """The inverse of a unit quaternion."""
-    return (-q[0], -q[1], -q[2], q[3])
-
-
-def quat_rotate(q: Quat, v: Vec3) -> Vec3:
-    """Rotate ``v`` by the unit quaternion ``q`` (v' = q v q⁻¹, expanded)."""
-    qx, qy, qz, qw = q
-    vx, vy, vz = v
-    # t = 2 q_vec × v ; v' = v + w t + q_vec × t
-    tx = 2.0 * (qy * vz - qz * vy)
-    ty = 2.0 * (qz * vx - qx * vz)
-    tz = 2.0 * (qx * vy - qy * vx)
-    return (
-        vx + qw * tx + (qy * tz - qz * ty),
-        vy + qw * ty + (qz * tx - qx * tz),
-        vz + qw * tz + (qx * ty - qy * tx),
-    )
+# the quaternion products are shared.quat's (one implementation for both daemons)
+quat_mul = qt.mul
+quat_conj = qt.conj
+quat_rotate = qt.rotate
 
 
 def transform_point(pose: Pose, p: Vec3) -> Vec3:

@@ -85,6 +85,7 @@ from shared.wire.messages import (
     SnapshotRequest,
     Status,
     TriangleMesh,
+    decode_expected,
     decode_message,
     encode_message,
 )
@@ -389,15 +390,9 @@ class RemoteCore:
 
     def _drain_operator_status(self) -> None:
         for rec in self._op_status_in.drain():
-            try:
-                msg = decode_message(rec.payload)
-            except WireError:
-                self.counters["malformed_dropped"] += 1
-                continue
-            if not isinstance(msg, Status):
-                self.counters["malformed_dropped"] += 1
-                continue
-            self.operator_status = msg
+            msg = decode_expected(rec.payload, Status, self.counters)
+            if msg is not None:
+                self.operator_status = msg
 
     def _drain_kinematics(self, now_ns: int) -> None:
         c = self.counters

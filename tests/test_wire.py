@@ -1127,3 +1127,14 @@ def test_accept_for_session_counts_malformed_and_foreign_and_passes_the_rest() -
     assert accept_for_session(b"\x00garbage", decode_operator, 7, counters) is None
     assert accept_for_session(encode(good), decode_operator, 8, counters) is None
     assert counters == {"malformed_dropped": 1, "foreign_dropped": 1}
+
+
+def test_decode_expected_counts_garbage_and_other_kinds_as_malformed() -> None:
+    from shared.wire.messages import Heartbeat, Status, decode_expected, encode_message
+
+    counters = {"malformed_dropped": 0}
+    st = Status("remote", 5, {"a": 1}, {"x": 1.5}, "ok")
+    assert decode_expected(encode_message(st), Status, counters) == st
+    assert decode_expected(b"\xff\x00garbage", Status, counters) is None
+    assert decode_expected(encode_message(Heartbeat("remote", 1, 2, "x")), Status, counters) is None
+    assert counters["malformed_dropped"] == 2

@@ -45,7 +45,7 @@ import numbers
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar, Literal, Protocol, TypeAlias
+from typing import Any, ClassVar, Literal, Protocol, TypeAlias, TypeVar
 
 import msgpack
 import numpy as np
@@ -826,3 +826,23 @@ __all__ = [
     "decode_message",
     "encode_message",
 ]
+
+
+M = TypeVar("M")
+
+
+def decode_expected(
+    data: bytes | bytearray | memoryview, cls: type[M], counters: dict[str, int]
+) -> M | None:
+    """``data`` decoded as a ``cls`` message, or None with ``counters["malformed_dropped"]``
+    raised by one when it does not decode or is another kind of message (the receivers'
+    drop policy for a key that carries one message type)."""
+    try:
+        msg = decode_message(data)
+    except WireError:
+        counters["malformed_dropped"] += 1
+        return None
+    if not isinstance(msg, cls):
+        counters["malformed_dropped"] += 1
+        return None
+    return msg
