@@ -33,6 +33,11 @@ class JitterConfig(Frozen):
 
     ``correlation_pct`` correlates successive draws through a Gaussian AR(1) copula, which
     keeps the marginal distribution exact (netem's own correlation shrinks the variance).
+
+    ``max_ms`` clips a draw to at most that many ms above the mean (None: unbounded). An
+    unbounded α = 3 Pareto now and then draws hundreds of ms; on an in-order link
+    (``keep_order``) every packet behind such a draw waits for it, so the mean delay would
+    hinge on a few draws. A clip far in the tail leaves p99 as it is and the mean nearly so.
     """
 
     jitter_ms: float = Field(default=0.0, ge=0.0)
@@ -46,6 +51,9 @@ class JitterConfig(Frozen):
         default=None,
         description="file of empirical samples, whitespace separated, '#' comments; "
         "a netem .dist file (integers scaled by 8192) also works",
+    )
+    max_ms: float | None = Field(
+        default=None, gt=0.0, description="a draw is at most this many ms above the mean"
     )
 
     @model_validator(mode="after")

@@ -118,7 +118,8 @@ class JitterSampler:
             assert table is not None
             # the empirical distribution itself (no interpolation): exact mean 0, σ 1
             x = table[min(len(table) - 1, int(_phi(z) * len(table)))]
-        return x * cfg.jitter_ms
+        ms = x * cfg.jitter_ms
+        return ms if cfg.max_ms is None else min(ms, cfg.max_ms)
 
 
 class DelayTrace:

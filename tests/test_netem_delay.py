@@ -99,3 +99,19 @@ def test_unparsable_delay_trace(tmp_path: Path, text: str, match: str) -> None:
     f.write_text(text)
     with pytest.raises(ProfileError, match=match):
         read_delay_trace(f)
+
+
+def test_max_ms_clips_only_the_tail() -> None:
+    free = _draw(JitterConfig(jitter_ms=1.0, distribution="pareto"))
+    clipped = _draw(JitterConfig(jitter_ms=1.0, distribution="pareto", max_ms=5.0))
+    # the same draws, the few above 5 ms set to 5 ms: p99 stays, and the mean drops by
+    # E[(X − 5σ)+] = x⁻²/2 in units of x_m with x = 5·0.866 + 1.5 = 5.83: 0.017 σ
+    assert free.max() > 5.0 and clipped.max() == 5.0
+    assert np.array_equal(clipped, np.minimum(free, 5.0))
+    assert np.percentile(clipped, 99) == np.percentile(free, 99)
+    assert free.mean() - clipped.mean() == pytest.approx(0.017, abs=0.005)
+
+
+def test_max_ms_must_be_positive() -> None:
+    with pytest.raises(ValueError, match="max_ms"):
+        JitterConfig(jitter_ms=1.0, max_ms=0.0)
