@@ -1,7 +1,8 @@
 """Registry of named, versioned link profiles, built-in and from TOML files.
 
 Built-ins (``teleop-netem profiles list``): ``ideal``, ``lan``, ``5g-single``, ``5g-dual``,
-``5g-idle``, ``lossy-25``, ``lossy-50``, ``bursty`` and ``intercontinental``.
+``5g-idle``, ``5g-single-reorder``, ``5g-dual-reorder``, ``lossy-25``, ``lossy-50``,
+``bursty`` and ``intercontinental``.
 
 5G calibration (docs/netem-profiles.md has the derivation). The published private-5G SA
 figures are a mean RTT of 10.6 ms at 64 B and 16.1 ms at 1400 B with one end on 5G, so one
@@ -9,11 +10,21 @@ radio hop's round trip is ``T(s) = A + B·s`` with ``B = 5.5 ms / 1336 B = 4.116
 ``A = 10.6 − 64·B = 10.3365 ms``. It is split between uplink and downlink in the ratio of the
 DETERMINISTIC6G means (uplink 6.5 ms, downlink 5.7 ms: uplink share 0.5328), giving
 
-* uplink (a_to_b):   5.5073 ms + 2.1934 µs/B, Pareto-normal jitter σ = 0.89 ms,
-* downlink (b_to_a): 4.8293 ms + 1.9234 µs/B, Pareto jitter σ = 1.27 ms,
+* uplink (a_to_b):   5.5072 ms + 2.1934 µs/B, Pareto-normal jitter σ = 0.89 ms,
+* downlink (b_to_a): 4.8294 ms + 1.9234 µs/B, Pareto jitter σ = 1.27 ms,
 
 where σ makes p99 − mean match DETERMINISTIC6G's (uplink 3.5 ms, downlink 5.2 ms) scaled by
-our smaller means (× 0.881). Jitter is zero-mean, so the mean RTT is exactly T(s).
+our smaller means (× 0.881). Jitter is zero-mean, so without ordering the mean RTT is exactly
+T(s): these are the ``-reorder`` variants, whose jitter reorders datagrams.
+
+A 5G radio bearer delivers in order (PDCP), so ``5g-single``, ``5g-dual`` and ``5g-idle``
+keep order: a packet is delivered at max(its own time, the previous delivery). Packets then
+also wait behind a slower one, which adds to the mean delay an amount that depends on the
+traffic. :func:`in_order_excess_ms` measures it for the traffic of ``teleop-bench netem``
+(a 1 kHz echo) and the base delays are lowered by it, so the mean RTT at 1 kHz is T(s)
+again (slower traffic waits less and sees a lower mean). The in-order jitter is clipped at
+``JITTER_MAX_MS`` above the mean: unbounded, a single draw of hundreds of ms holds every
+packet behind it and the mean then depends on a few draws.
 ``5g-dual`` puts each direction through one uplink and one downlink: A + B·s one way,
 σ = √(0.89² + 1.27²) = 1.55 ms, so its mean RTT is 2·T(s).
 """
@@ -49,8 +60,15 @@ UPLINK_SHARE = 6.5 / (6.5 + 5.7)  # DETERMINISTIC6G uplink / (uplink + downlink)
 UPLINK_SIGMA_MS = 0.89
 DOWNLINK_SIGMA_MS = 1.27
 JITTER_CORRELATION_PCT = 50.0
+JITTER_MAX_MS = 20.0  # in-order profiles: a draw is at most this far above the mean
+CALIBRATION_PERIOD_MS = 1.0  # the in-order excess below is for one packet per ms
+# Mean wait behind slower packets (ms) in a 1 kHz echo, from in_order_excess_ms over 4 seeds
+# of 10⁶ packets (docs/netem-profiles.md); 5g-dual: the mean of its two directions.
+UPLINK_IN_ORDER_EXCESS_MS = 0.1618
+DOWNLINK_IN_ORDER_EXCESS_MS = 0.4296
+DUAL_IN_ORDER_EXCESS_MS = 0.6164
 
-UPLINK_5G = DirectionConfig(
+UPLINK_5G_REORDER = DirectionConfig(
     base_delay_ms=round(HOP_BASE_MS * UPLINK_SHARE, 4),
     per_byte_delay_us=round(HOP_PER_BYTE_US * UPLINK_SHARE, 4),
     jitter=JitterConfig(
@@ -59,14 +77,14 @@ UPLINK_5G = DirectionConfig(
         correlation_pct=JITTER_CORRELATION_PCT,
     ),
 )
-DOWNLINK_5G = DirectionConfig(
+DOWNLINK_5G_REORDER = DirectionConfig(
     base_delay_ms=round(HOP_BASE_MS * (1 - UPLINK_SHARE), 4),
     per_byte_delay_us=round(HOP_PER_BYTE_US * (1 - UPLINK_SHARE), 4),
     jitter=JitterConfig(
         jitter_ms=DOWNLINK_SIGMA_MS, distribution="pareto", correlation_pct=JITTER_CORRELATION_PCT
     ),
 )
-DUAL_5G = DirectionConfig(
+DUAL_5G_REORDER = DirectionConfig(
     base_delay_ms=round(HOP_BASE_MS, 4),
     per_byte_delay_us=round(HOP_PER_BYTE_US, 4),
     jitter=JitterConfig(
@@ -75,6 +93,23 @@ DUAL_5G = DirectionConfig(
         correlation_pct=JITTER_CORRELATION_PCT,
     ),
 )
+
+
+def in_order(d: DirectionConfig, excess_ms: float) -> DirectionConfig:
+    """``d`` delivering in order, jitter clipped at ``JITTER_MAX_MS``, and its base delay
+    lowered by ``excess_ms`` (the mean wait behind slower packets) to keep its mean."""
+    return d.model_copy(
+        update={
+            "base_delay_ms": round(d.base_delay_ms - excess_ms, 4),
+            "keep_order": True,
+            "jitter": d.jitter.model_copy(update={"max_ms": JITTER_MAX_MS}),
+        }
+    )
+
+
+UPLINK_5G = in_order(UPLINK_5G_REORDER, UPLINK_IN_ORDER_EXCESS_MS)
+DOWNLINK_5G = in_order(DOWNLINK_5G_REORDER, DOWNLINK_IN_ORDER_EXCESS_MS)
+DUAL_5G = in_order(DUAL_5G_REORDER, DUAL_IN_ORDER_EXCESS_MS)
 LAN = DirectionConfig(
     base_delay_ms=0.05,
     jitter=JitterConfig(jitter_ms=0.01, distribution="normal"),
@@ -97,18 +132,33 @@ BUILTIN: tuple[Profile, ...] = (
     _both("lan", "switched gigabit LAN: 50 µs one way, 10 µs normal jitter, 1 Gbit/s", LAN),
     Profile(
         name="5g-single",
+        version=2,
         description="one end on private 5G SA (n77), the other wired: mean RTT 10.6 ms at "
-        "64 B, 16.1 ms at 1400 B; uplink slower than downlink, right-skewed",
+        "64 B, 16.1 ms at 1400 B (1 kHz traffic); uplink slower than downlink, right-skewed; "
+        "in order, as a 5G radio bearer delivers",
         a_to_b=UPLINK_5G,
         b_to_a=DOWNLINK_5G,
     ),
-    _both("5g-dual", "both ends on private 5G SA: 2 × the 5g-single RTT", DUAL_5G),
+    _both("5g-dual", "both ends on private 5G SA: 2 × the 5g-single RTT; in order", DUAL_5G, 2),
     Profile(
         name="5g-idle",
+        version=2,
         description="5g-single whose PDU session is released after 1 s idle; the next "
         "packet waits 100 ms for session set-up",
         a_to_b=UPLINK_5G.model_copy(update={"pdu_session": IDLE_SESSION}),
         b_to_a=DOWNLINK_5G.model_copy(update={"pdu_session": IDLE_SESSION}),
+    ),
+    Profile(
+        name="5g-single-reorder",
+        description="5g-single v1: the same mean RTT, but jitter reorders datagrams (as "
+        "kernel netem without a rate does), so Zenoh drops the late best-effort samples",
+        a_to_b=UPLINK_5G_REORDER,
+        b_to_a=DOWNLINK_5G_REORDER,
+    ),
+    _both(
+        "5g-dual-reorder",
+        "5g-dual v1: 2 × the 5g-single RTT, jitter reorders datagrams",
+        DUAL_5G_REORDER,
     ),
     _lossy(25),
     _lossy(50),
@@ -215,6 +265,48 @@ def get(name_or_path: str | Path) -> Profile:
 
 def all_profiles() -> Iterable[Profile]:
     return (_REGISTRY[n] for n in names())
+
+
+def in_order_excess_ms(
+    profile: str | Profile,
+    *,
+    echo: bool = True,
+    packets: int = 200_000,
+    period_ms: float = CALIBRATION_PERIOD_MS,
+    size_bytes: int = 64,
+    seed: int = 1,
+) -> tuple[float, float]:
+    """Mean one-way delay above ``base_delay_ms + per_byte_delay_us·bytes`` in ``a_to_b``
+    and in ``b_to_a``, simulated: A sends a packet every ``period_ms``; with ``echo`` B sends
+    each back as it arrives (the traffic of ``teleop-bench netem``, which the built-ins are
+    calibrated for), without it B sends its own packet every ``period_ms`` (both daemons'
+    kinematics). Zero-mean jitter on a link that may reorder gives ≈ 0; an in-order link
+    gives the mean wait behind slower packets. Lost packets are left out."""
+    from netem.model import Link  # local: model imports nothing from here
+
+    prof = get(profile) if isinstance(profile, str) else profile
+    link = Link(prof, seed)
+    period_ns = round(period_ms * 1e6)
+    up_ns = down_ns = n = 0
+    for i in range(packets):
+        sent = i * period_ns
+        there = link.a_to_b.submit(size_bytes, sent)
+        if not there:
+            continue
+        back_sent = there[0] if echo else sent
+        back = link.b_to_a.submit(size_bytes, back_sent)
+        if not back:
+            continue
+        up_ns += there[0] - sent
+        down_ns += back[0] - back_sent
+        n += 1
+    if n == 0:
+        raise ProfileError(f"profile {prof.name!r} delivered no packet out of {packets}")
+
+    def excess(total_ns: int, d: DirectionConfig) -> float:
+        return total_ns / n / 1e6 - d.base_delay_ms - d.per_byte_delay_us * size_bytes / 1000.0
+
+    return excess(up_ns, prof.a_to_b), excess(down_ns, prof.b_to_a)
 
 
 def ge_loss(loss_pct: float, mean_burst_packets: float = 4.0) -> GilbertElliottLoss:

@@ -16,8 +16,15 @@ What netem cannot express is stated in ``#`` comments next to how it is approxim
 * Mahimahi traces: approximated by a ``rate`` equal to the trace's mean capacity;
 * delay traces: approximated by their mean and standard deviation (``normal``);
 * the PDU session (idle release, set-up delay): not expressible, omitted;
-* ``keep_order``: netem keeps order only when a ``rate`` is set (tfifo); otherwise jitter
-  reorders, as with our default;
+* order: netem keeps order only when a ``rate`` is set (a packet is then sent no earlier
+  than the last one queued, plus its transmission time: our ``keep_order``); without a rate
+  its jitter reorders, as ours does without ``keep_order``. So a ``keep_order`` direction
+  without a bottleneck (the in-order 5G profiles) gets ``rate 10gbit``, which costs 1.1 µs
+  per 1400 B; a direction with a rate but without ``keep_order`` (``lan``, ``lossy-*``,
+  ``bursty``) is in order under netem although the proxy lets its jitter reorder; the
+  ``-reorder`` 5G profiles have no rate, so netem reorders them as the proxy does;
+* tails: netem's distribution tables hold 16-bit values in units of σ/8192, so a draw is
+  at most ``delay + 4 σ``; our Pareto tails run on (or to ``max_ms``);
 * ``queue_limit_bytes``: netem limits packets only (``limit``).
 """
 
@@ -38,6 +45,8 @@ from netem.rate import MTU_BYTES, load_mahimahi
 
 Side = Literal["a", "b"]
 Which = Literal["both", "egress", "ingress"]
+KEEP_ORDER_RATE_BIT_S = 10e9  # a rate far above any link here: only for netem's ordering
+NETEM_TABLE_MAX_SIGMA = 32767 / 8192  # netem's tables are s16 in units of σ / 8192
 
 
 def _num(x: float) -> str:
@@ -91,6 +100,15 @@ def netem_args(
                 args += ["distribution", "normal"]
             elif dist != "uniform":
                 args += ["distribution", dist]
+            if dist in ("pareto", "paretonormal"):
+                ours = (
+                    "unbounded" if d.jitter.max_ms is None else f"clipped at {d.jitter.max_ms:g} ms"
+                )
+                notes.append(
+                    f"netem draws at most delay + {NETEM_TABLE_MAX_SIGMA:.0f} σ "
+                    f"(+{NETEM_TABLE_MAX_SIGMA * jitter_ms:.3g} ms) from its {dist} table, "
+                    f"our jitter is {ours}: expect a shorter tail"
+                )
     loss = d.loss
     if isinstance(loss, BernoulliLoss) and loss.loss_pct > 0:
         args += ["loss", "random", f"{_num(loss.loss_pct)}%"]
@@ -115,6 +133,21 @@ def netem_args(
         if delay_ms <= 0:
             notes.append("netem reorders only delayed packets: reorder has no effect without delay")
     limit: int | None = None
+    bottleneck = d.rate is not None or d.mahimahi is not None
+    if d.keep_order and not bottleneck and jitter_ms > 0:
+        args += ["rate", f"{round(KEEP_ORDER_RATE_BIT_S)}bit"]
+        per_1400_us = 1400 * 8e6 / KEEP_ORDER_RATE_BIT_S
+        notes.append(
+            f"keep_order: netem keeps order only with a rate set; rate "
+            f"{KEEP_ORDER_RATE_BIT_S / 1e9:g}gbit is added for that (+{per_1400_us:.2g} µs per "
+            "1400 B); with netem's shorter tail packets wait less behind slow ones than in "
+            "the proxy: expect a slightly lower mean delay"
+        )
+    elif not d.keep_order and bottleneck and jitter_ms > 0:
+        notes.append(
+            "netem keeps order when a rate is set: its jitter will not reorder packets, "
+            "the proxy's does (this direction has no keep_order)"
+        )
     if d.rate is not None:
         args += ["rate", f"{round(d.rate.rate_bit_s)}bit"]
         if d.rate.overhead_bytes:
@@ -136,8 +169,6 @@ def netem_args(
         )
     if limit is not None:
         args += ["limit", str(limit)]
-    if d.keep_order and d.rate is None and d.mahimahi is None and jitter_ms > 0:
-        notes.append("keep_order: netem keeps order only with a rate set; jitter will reorder")
     if d.pdu_session is not None:
         notes.append(
             f"the 5G PDU session (released after {d.pdu_session.idle_release_ms:g} ms idle, "

@@ -37,7 +37,14 @@ def test_profiles_list_and_show() -> None:
     res = runner.invoke(app, ["profiles", "show", "5g-dual"])
     assert res.exit_code == 0
     data = json.loads(res.output)
-    assert data["name"] == "5g-dual"
+    assert data["name"] == "5g-dual" and data["version"] == 2
+    # in order, its base lowered by the calibrated wait behind slower packets
+    assert data["a_to_b"]["keep_order"] is True
+    assert data["a_to_b"]["base_delay_ms"] == pytest.approx(10.3365 - 0.6164, abs=1e-3)
+    res = runner.invoke(app, ["profiles", "show", "5g-dual-reorder"])
+    assert res.exit_code == 0
+    data = json.loads(res.output)
+    assert data["a_to_b"]["keep_order"] is False
     assert data["a_to_b"]["base_delay_ms"] == pytest.approx(10.3365, abs=1e-3)
 
 
@@ -49,7 +56,9 @@ def test_tc_prints_netem_with_ingress_via_ifb() -> None:
     assert any("mirred egress redirect dev ifb0" in line for line in lines)
     assert any(line.startswith("tc qdisc add dev ifb0 root netem") for line in lines)
     assert any("PDU session" in line and line.startswith("#") for line in lines)
-    assert all("seed 7" in line for line in lines if " netem " in line and "add" in line)
+    assert all(
+        "seed 7" in line for line in lines if line.startswith("tc qdisc add") and " netem " in line
+    )
 
 
 def test_tc_gilbert_elliott_and_rate() -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+import random
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +21,8 @@ REQUIRED = [
     "5g-single",
     "5g-dual",
     "5g-idle",
+    "5g-single-reorder",
+    "5g-dual-reorder",
     "lossy-25",
     "lossy-50",
     "bursty",
@@ -45,10 +49,17 @@ def test_builtins_present_and_valid() -> None:
         profiles.check(p)
 
 
-@pytest.mark.parametrize(("size", "rtt_ms"), [(64, 10.6), (1400, 16.1)])
-def test_5g_single_calibration(size: int, rtt_ms: float) -> None:
-    r = _rtts(profiles.get("5g-single"), size)
-    # the model's mean is exact by construction; 1 % covers the heavy-tailed sample mean
+SIZES_RTTS = [(64, 10.6), (1400, 16.1)]
+IN_ORDER = ["5g-single", "5g-dual", "5g-idle"]
+REORDER = ["5g-single-reorder", "5g-dual-reorder"]
+
+
+@pytest.mark.parametrize("name", ["5g-single", "5g-single-reorder"])
+@pytest.mark.parametrize(("size", "rtt_ms"), SIZES_RTTS)
+def test_5g_single_calibration(name: str, size: int, rtt_ms: float) -> None:
+    r = _rtts(profiles.get(name), size)
+    # the mean at 1 kHz is the target by construction (in order: base lowered by the
+    # measured wait); 1 % covers the heavy-tailed sample mean of 40 s
     assert r.mean() == pytest.approx(rtt_ms, rel=0.01)
     # right-skewed: the tail above the median is longer than below
     p1, p50, p99 = np.percentile(r, [1, 50, 99])
@@ -56,9 +67,73 @@ def test_5g_single_calibration(size: int, rtt_ms: float) -> None:
     assert p50 < r.mean()
 
 
-@pytest.mark.parametrize(("size", "rtt_ms"), [(64, 10.6), (1400, 16.1)])
-def test_5g_dual_is_twice_single(size: int, rtt_ms: float) -> None:
-    assert _rtts(profiles.get("5g-dual"), size).mean() == pytest.approx(2 * rtt_ms, rel=0.01)
+@pytest.mark.parametrize("name", ["5g-dual", "5g-dual-reorder"])
+@pytest.mark.parametrize(("size", "rtt_ms"), SIZES_RTTS)
+def test_5g_dual_is_twice_single(name: str, size: int, rtt_ms: float) -> None:
+    assert _rtts(profiles.get(name), size).mean() == pytest.approx(2 * rtt_ms, rel=0.01)
+
+
+def _send_times_ns(n: int, seed: int) -> list[int]:
+    """Send times at 1 kHz on average, some back to back, with two silences of 2 s (which
+    release 5g-idle's PDU session)."""
+    rng = random.Random(seed)
+    t, out = 0, []
+    for i in range(n):
+        t += 2000 * MS if i in (n // 3, 2 * n // 3) else round(rng.expovariate(1.0) * MS)
+        out.append(t)
+    return out
+
+
+@pytest.mark.parametrize("name", IN_ORDER)
+@pytest.mark.parametrize("seed", [1, 2])
+def test_in_order_profiles_never_deliver_before_an_earlier_packet(name: str, seed: int) -> None:
+    link = Link(profiles.get(name), seed)
+    got: dict[str, list[int]] = {"a_to_b": [], "b_to_a": []}
+    for now in _send_times_ns(20_000, seed):
+        for side, times in got.items():
+            times += link.direction(side).submit(64, now)
+    for side, times in got.items():
+        assert len(times) == 20_000, f"{name} {side} seed {seed}"  # loss-free
+        late = sum(1 for a, b in itertools.pairwise(times) if b < a)
+        assert late == 0, f"{name} {side} seed {seed}: {late} delivered before an earlier one"
+
+
+@pytest.mark.parametrize("name", REORDER)
+def test_reorder_variants_reorder(name: str) -> None:
+    link = Link(profiles.get(name), 1)
+    for side in ("a_to_b", "b_to_a"):
+        direction = link.direction(side)
+        got = [t for now in _send_times_ns(20_000, 1) for t in direction.submit(64, now)]
+        late = sum(1 for a, b in itertools.pairwise(got) if b < a)
+        assert late / len(got) > 0.02, f"{name} {side}: only {late} of {len(got)} overtaken"
+
+
+def test_reorder_variants_are_the_v1_profiles() -> None:
+    single, dual = profiles.get("5g-single-reorder"), profiles.get("5g-dual-reorder")
+    assert (single.a_to_b.base_delay_ms, single.b_to_a.base_delay_ms) == (5.5072, 4.8294)
+    assert (single.a_to_b.per_byte_delay_us, single.b_to_a.per_byte_delay_us) == (2.1934, 1.9234)
+    assert dual.a_to_b == dual.b_to_a
+    assert (dual.a_to_b.base_delay_ms, dual.a_to_b.per_byte_delay_us) == (10.3365, 4.1168)
+    for d in (single.a_to_b, single.b_to_a, dual.a_to_b):
+        assert not d.keep_order and d.jitter.max_ms is None
+    for name in IN_ORDER:
+        p = profiles.get(name)
+        assert p.version == 2
+        for d in (p.a_to_b, p.b_to_a):
+            assert d.keep_order and d.jitter.max_ms == profiles.JITTER_MAX_MS
+            assert d.reorder_pct == 0.0 and d.loss == NoLoss()
+
+
+def test_in_order_excess_matches_the_calibration_constants() -> None:
+    # the excess is what the in-order base delays were lowered by (measured over 4 × 10⁶
+    # packets); 10⁵ packets agree within 0.05 ms, and the -reorder variants have none
+    up, down = profiles.in_order_excess_ms("5g-single", packets=100_000, seed=9)
+    assert up == pytest.approx(profiles.UPLINK_IN_ORDER_EXCESS_MS, abs=0.05)
+    assert down == pytest.approx(profiles.DOWNLINK_IN_ORDER_EXCESS_MS, abs=0.05)
+    both = sum(profiles.in_order_excess_ms("5g-dual", packets=100_000, seed=9)) / 2
+    assert both == pytest.approx(profiles.DUAL_IN_ORDER_EXCESS_MS, abs=0.05)
+    free = profiles.in_order_excess_ms("5g-single-reorder", packets=100_000, seed=9)
+    assert max(abs(x) for x in free) < 0.05
 
 
 def test_5g_uplink_slower_than_downlink() -> None:

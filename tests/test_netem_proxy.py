@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
+import itertools
 import socket
 import threading
 import time
@@ -278,3 +279,63 @@ def test_tcp_loss_none_passes_streams_without_retransmission() -> None:
     assert snap["tcp_loss"] == {"a_to_b": "none", "b_to_a": "none"}
     assert snap["forwarders"][0]["a_to_b"]["retransmitted"] == 0
     assert max(rtts) < 0.5  # never one 500 ms RTO (20 chunks at 50 % would retransmit ~10)
+
+
+def _send_1khz_and_collect(port: int, n: int) -> list[int]:
+    """Send ``n`` sequence-numbered datagrams at 1 kHz (absolute deadlines) to the proxy's
+    UDP port; the sequence numbers of the echoes in arrival order."""
+    c = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    c.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
+    c.connect(("127.0.0.1", port))
+    c.settimeout(0.1)
+    got: list[int] = []
+    sent = threading.Event()
+
+    def receive() -> None:
+        quiet_since: float | None = None
+        while len(got) < n:
+            try:
+                got.append(int.from_bytes(c.recv(100)[:4], "big"))
+                quiet_since = None
+            except TimeoutError:
+                if sent.is_set():
+                    quiet_since = quiet_since or time.monotonic()
+                    if time.monotonic() - quiet_since > 2.0:  # nothing more is coming
+                        return
+
+    rx = threading.Thread(target=receive, daemon=True)
+    rx.start()
+    start = time.monotonic() + 0.01
+    for seq in range(n):
+        wait = start + seq / 1000.0 - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        c.send(seq.to_bytes(4, "big") + b"\0" * 60)
+    sent.set()
+    rx.join(DEADLINE_S + 5.0)
+    c.close()
+    return got
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("name", ["5g-single", "5g-single-reorder"])
+def test_1khz_datagrams_through_5g_single_arrive_in_order(name: str) -> None:
+    """2000 datagrams at 1 kHz through the loss-free profile and back: in order, ≤ 0.5 %
+    missing. The -reorder variant is the control: its jitter makes many arrive late."""
+    n = 2000
+    with udp_echo() as eport:
+        cfg = ProxyConfig(
+            profile=profiles.get(name), udp=(f"127.0.0.1:0=127.0.0.1:{eport}",), live=False, seed=1
+        )
+        with running_proxy(cfg) as proxy:
+            got = _send_1khz_and_collect(_listen_port(proxy, "udp"), n)
+            snap = proxy.snapshot()
+    missing = n - len(set(got))
+    newest = list(itertools.accumulate(got, max))
+    late = sum(1 for k in range(1, len(got)) if got[k] < newest[k - 1])
+    assert missing <= 0.005 * n, f"{name}: {missing} of {n} missing (seed 1), stats {snap}"
+    if name == "5g-single":
+        assert late == 0, f"{name}: {late} of {len(got)} arrived after a later one (seed 1)"
+        assert got == sorted(got)
+    else:
+        assert late > 0.05 * n, f"{name}: only {late} of {len(got)} late (seed 1)"

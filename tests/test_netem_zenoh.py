@@ -153,3 +153,102 @@ def test_zenoh_sessions_talk_only_through_the_proxy(tmp_path: Path) -> None:
         assert by_proto[proto]["b_to_a"]["packets"] > 0, proto
     assert by_proto["udp"]["a_to_b"]["packets"] >= 50  # the best-effort samples
     assert by_proto["udp"]["a_to_b"]["delay_p50_ms"] > 4.0  # 5g-single uplink
+
+
+SEQ_SUBSCRIBER = (
+    COMMON
+    + """
+tcp, udp, first, n = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+s = zenoh.open(config("peer", "listen", [f"tcp/{tcp}", f"udp/{udp}"]))
+seqs = []
+sub = s.declare_subscriber(
+    "netemtest/kin", lambda sample: seqs.append(int(sample.payload.to_bytes()))
+)  # hand-off only: a list append
+print("ready", flush=True)
+deadline = time.monotonic() + 45
+while (not seqs or seqs[-1] < first + n) and time.monotonic() < deadline:
+    time.sleep(0.01)
+window = {q for q in seqs if first <= q < first + n}
+print(json.dumps({"received": len(window), "highest": max(seqs, default=-1)}), flush=True)
+sub.undeclare()
+s.close()
+"""
+)
+
+SEQ_PUBLISHER = (
+    COMMON
+    + """
+tcp, udp, total = sys.argv[1], sys.argv[2], int(sys.argv[3])
+s = zenoh.open(config("peer", "connect", [f"tcp/{tcp}", f"udp/{udp}"]))
+pub = s.declare_publisher("netemtest/kin", reliability=zenoh.Reliability.BEST_EFFORT,
+                          congestion_control=zenoh.CongestionControl.DROP)
+start = time.monotonic()
+for i in range(total):  # 1 kHz on absolute deadlines, as the operator's kinematics
+    wait = start + i / 1000.0 - time.monotonic()
+    if wait > 0:
+        time.sleep(wait)
+    pub.put(b"%d" % i)
+time.sleep(1.0)
+pub.undeclare()
+s.close()
+"""
+)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize(
+    ("profile", "loss_pct_range"), [("5g-single", (0.0, 0.5)), ("5g-single-reorder", (5.0, 100.0))]
+)
+def test_zenoh_best_effort_1khz_loss_through_5g_single(
+    profile: str, loss_pct_range: tuple[float, float], tmp_path: Path
+) -> None:
+    """Zenoh drops a best-effort sample older than the newest it has seen: through the
+    in-order 5g-single at most 0.5 % of 1 kHz samples are lost; the -reorder variant (the
+    control) loses many. The first 1.5 s (links opening, subscription reaching the
+    publisher) are not counted; 2000 samples after it are."""
+    first, n = 1500, 2000
+    sub_tcp, sub_udp = _free_port(socket.SOCK_STREAM), _free_port(socket.SOCK_DGRAM)
+    ready = tmp_path / "ready.json"
+    stats = tmp_path / "stats.json"
+    procs: list[subprocess.Popen[bytes]] = []
+    out_path = tmp_path / "sub.out"
+    with out_path.open("wb") as sub_out, (tmp_path / "err.txt").open("wb") as err:
+        try:
+            sub = subprocess.Popen(
+                [sys.executable, "-c", SEQ_SUBSCRIBER, f"127.0.0.1:{sub_tcp}",
+                 f"127.0.0.1:{sub_udp}", str(first), str(n)],
+                stdout=sub_out, stderr=err,
+            )  # fmt: skip
+            procs.append(sub)
+            proxy = subprocess.Popen(
+                [sys.executable, "-c", "from netem.cli import main; main()", "proxy",
+                 "-p", profile, "--quiet", "--seed", "1",
+                 "--tcp", f"127.0.0.1:0=127.0.0.1:{sub_tcp}",
+                 "--udp", f"127.0.0.1:0=127.0.0.1:{sub_udp}",
+                 "--ready-file", str(ready), "--stats-json", str(stats)],
+                stdout=subprocess.DEVNULL, stderr=err,
+            )  # fmt: skip
+            procs.append(proxy)
+            _wait_file(ready, proxy)
+            bound = json.loads(ready.read_text())
+            p_tcp, p_udp = bound["tcp"][0]["listen"], bound["udp"][0]["listen"]
+            pub = subprocess.Popen(
+                [sys.executable, "-c", SEQ_PUBLISHER, p_tcp, p_udp, str(first + n + 300)],
+                stdout=subprocess.DEVNULL, stderr=err,
+            )  # fmt: skip
+            procs.append(pub)
+            assert sub.wait(DEADLINE_S) == 0
+            _stop(pub)
+            _stop(proxy)
+        finally:
+            for p in procs:
+                _stop(p)
+    lines = out_path.read_text().splitlines()
+    assert lines[0] == "ready"
+    result = json.loads(lines[-1])
+    assert result["highest"] >= first + n, result  # the whole window was sent and seen
+    loss_pct = 100.0 * (1.0 - result["received"] / n)
+    udp = next(f for f in json.loads(stats.read_text())["forwarders"] if f["proto"] == "udp")
+    assert udp["a_to_b"]["packets"] >= n, udp  # the samples rode the emulated UDP link
+    low, high = loss_pct_range
+    assert low <= loss_pct <= high, f"{profile}: {loss_pct:.2f} % lost (seed 1), {result}"
