@@ -239,9 +239,11 @@ def fifo_process(pid: int, priority: int) -> bool:
     return True
 
 
-def stop_child(child: ChildProcess, timeout_s: float = 15.0) -> int:
+def stop_child(child: ChildProcess, timeout_s: float = 45.0) -> int:
     """SIGINT (the daemons' clean shutdown: outputs written, session closed), wait, then
-    SIGTERM, then SIGKILL; returns the exit code."""
+    SIGTERM, then SIGKILL; returns the exit code. The grace is long: with a core kept busy
+    the daemons' Rerun workers (nice +5) flush a 30 s recording slowly, and a remote
+    SIGTERMed after 15 s then wrote no stats."""
     proc = child.proc
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
