@@ -239,14 +239,15 @@ def fifo_process(pid: int, priority: int) -> bool:
     return True
 
 
-def stop_child(child: ChildProcess, timeout_s: float = 45.0) -> int:
+def stop_child(child: ChildProcess, timeout_s: float = 45.0, *, interrupted: bool = False) -> int:
     """SIGINT (the daemons' clean shutdown: outputs written, session closed), wait, then
     SIGTERM, then SIGKILL; returns the exit code. The grace is long: with a core kept busy
     the daemons' Rerun workers (nice +5) flush a 30 s recording slowly, and a remote
     SIGTERMed after 15 s then wrote no stats."""
     proc = child.proc
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+        if not interrupted:
+            proc.send_signal(signal.SIGINT)
         try:
             proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
@@ -301,6 +302,7 @@ class LiveSession:
         self.remote_starts = 0
         self._started = 0.0
         self._operator_ready = 0.0
+        self._interrupted: set[int] = set()  # pids end_session already sent SIGINT
 
     # -- argument lists -------------------------------------------------------------------
 
@@ -497,10 +499,17 @@ class LiveSession:
             self.remote.stop()
 
     def end_session(self) -> None:
-        """SIGINT to the operator and the remote together (their clean shutdown)."""
+        """SIGINT to the operator and the remote together (their clean shutdown), once per
+        process: a daemon removes its signal handlers while it shuts down, so a second
+        SIGINT would kill it before it wrote its outputs."""
         for child in (self.operator, self.remote):
-            if child is not None and child.proc.poll() is None:
+            if (
+                child is not None
+                and child.proc.poll() is None
+                and child.proc.pid not in self._interrupted
+            ):
                 child.proc.send_signal(signal.SIGINT)
+                self._interrupted.add(child.proc.pid)
 
     def stop(self) -> None:
         """Stop every child still running: both daemons at once (:meth:`end_session`), each
@@ -508,7 +517,7 @@ class LiveSession:
         self.end_session()
         for child in (self.operator, self.remote, self.proxy):
             if child is not None:
-                stop_child(child)
+                stop_child(child, interrupted=child.proc.pid in self._interrupted)
 
     def result(self) -> LiveResult:
         """The files the children wrote (call after :meth:`stop`)."""
