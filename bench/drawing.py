@@ -35,6 +35,7 @@ import typer
 
 from bench.results import make_result, print_metrics, write_json
 from bench.scoring import score_drawing
+from bench.targets import finite
 from shared.errors import ConfigError
 
 
@@ -297,16 +298,6 @@ def _nominal(rows: Sequence[Mapping[str, Any]], mode: str) -> list[Mapping[str, 
     ]
 
 
-def _finite(value: Any) -> float | None:
-    if value is None or isinstance(value, bool):
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return None
-    return v if np.isfinite(v) else None
-
-
 def live_vs_sim(
     live_rows: Sequence[Mapping[str, Any]], sim_rows: Sequence[Mapping[str, Any]]
 ) -> list[dict[str, Any]]:
@@ -322,8 +313,8 @@ def live_vs_sim(
     out = []
     for d in delays:
         lv, sm = (
-            _finite((live.get((d, True)) or {}).get("mean_error_mm")),
-            _finite((sim.get((d, True)) or {}).get("mean_error_mm")),
+            finite((live.get((d, True)) or {}).get("mean_error_mm")),
+            finite((sim.get((d, True)) or {}).get("mean_error_mm")),
         )
         diff = None if lv is None or sm is None else lv - sm
         out.append(
@@ -344,8 +335,8 @@ def agreement_lines(cells: Sequence[Mapping[str, Any]]) -> list[str]:
     """One line per delay: the live-vs-sim agreement target, met or MISSED."""
     lines = []
     for c in cells:
-        lv = _finite((c["live_on"] or {}).get("mean_error_mm"))
-        sm = _finite((c["sim_on"] or {}).get("mean_error_mm"))
+        lv = finite((c["live_on"] or {}).get("mean_error_mm"))
+        sm = finite((c["sim_on"] or {}).get("mean_error_mm"))
         diff = c["live_minus_sim_mm"]
         lines.append(
             f"with algorithm at {c['network_delay_ms']:g} ms: live mean "
