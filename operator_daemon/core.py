@@ -245,8 +245,7 @@ class OperatorCore:
         self._viz_bodies: dict[int, int] = {}
         self._pen_down = False
         self._prev_tick_ns: int | None = None
-        self._period_max_ns = 0  # longest period since the view's last scalar
-        self._status_period_max_ns = 0  # … since the last Status
+        self._period_max_ns = 0  # longest period since the last Status
         self._last_oneway_ns: int | None = None
         self.jitter: JitterBuffer[RemoteSample] = JitterBuffer(config.jitter)
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
@@ -503,6 +502,13 @@ class OperatorCore:
                 fx, fy, fz = fx + mag * n[0], fy + mag * n[1], fz + mag * n[2]
         return _cap((fx, fy, fz), self._env_max_n)
 
+    def _buffer_model(self, msg: Any) -> None:
+        """Keep ``msg`` for replay on top of the next snapshot (bounded; beyond, dropped)."""
+        if len(self._buffered) < MAX_BUFFERED_MODEL:
+            self._buffered.append(msg)
+        else:
+            self.counters["gaps_dropped"] += 1
+
     def _apply_model(self, msg: Any, now_ns: int, *, replay: bool = False) -> None:
         """Fold one model message into the twin. A version gap buffers the message and asks
         for one snapshot; a message that still gaps when replayed on top of the snapshot that
@@ -511,10 +517,7 @@ class OperatorCore:
         version no snapshot will ever reach cannot start a request storm); a gap during the
         back-off is buffered and recovered by one request when it ends."""
         if self._snapshot_pending:
-            if len(self._buffered) < MAX_BUFFERED_MODEL:
-                self._buffered.append(msg)
-            else:
-                self.counters["gaps_dropped"] += 1
+            self._buffer_model(msg)
             return
         res = self.twin.apply(msg)
         if res is ApplyResult.APPLIED:
@@ -536,10 +539,7 @@ class OperatorCore:
                 )
                 self._gap_request_after_ns = now_ns + int(self._gap_backoff_ms * MS)
                 return
-            if len(self._buffered) < MAX_BUFFERED_MODEL:
-                self._buffered.append(msg)
-            else:
-                self.counters["gaps_dropped"] += 1
+            self._buffer_model(msg)
             if now_ns < self._gap_request_after_ns:  # backing off: one request when it ends
                 if self._snapshot_due_ns is None:
                     self._snapshot_due_ns = self._gap_request_after_ns
@@ -558,11 +558,8 @@ class OperatorCore:
                 encode_message(SessionStart(self.config.session, ROLE_OPERATOR, now_ns))
             )
         prev = self._prev_tick_ns
-        if prev is not None:
-            if now_ns - prev > self._period_max_ns:
-                self._period_max_ns = now_ns - prev
-            if now_ns - prev > self._status_period_max_ns:
-                self._status_period_max_ns = now_ns - prev
+        if prev is not None and now_ns - prev > self._period_max_ns:
+            self._period_max_ns = now_ns - prev
         self._prev_tick_ns = now_ns
         self._drain_control(now_ns)
         self._drain_model(now_ns)
@@ -686,8 +683,6 @@ class OperatorCore:
         viz.scalar("operator/jitter_target_ms", js.target_delay_ns / 1e6, now_ns)
         total = c["remote_samples"] + js.lost  # lost: seqs that never arrived
         viz.scalar("operator/loss_pct", 100.0 * js.lost / total if total else 0.0, now_ns)
-        viz.scalar("operator/loop_period_ms", self._period_max_ns / 1e6, now_ns)
-        self._period_max_ns = 0
         errs = self.updater.errors()
         if errs:
             worst = max(e.position_error_m for e in errs.values())
@@ -930,20 +925,20 @@ class OperatorCore:
         js = self.jitter.stats()
         values = overload_values(
             self.period_stats,
-            self._status_period_max_ns,
+            self._period_max_ns,
             skipped=js.skipped,
             late=js.late,
             lost=js.lost,
         )
-        self._status_period_max_ns = 0
+        self._period_max_ns = 0
         self._pub_status.put(
             encode_message(Status(ROLE_OPERATOR, now_ns, {}, values, self.state.value))
         )
         self.counters["status_sent"] += 1
         if self.viz is not None:
+            self.viz.scalar("operator/loop_period_ms", values["loop_period_max_ms"], now_ns)
             for name in ("loop_missed", "kin_skipped", "kin_late"):
-                viz_value = values[name]
-                self.viz.scalar(f"operator/{name}", viz_value, now_ns)
+                self.viz.scalar(f"operator/{name}", values[name], now_ns)
 
     # -- outputs -------------------------------------------------------------------------
 
