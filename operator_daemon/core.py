@@ -127,9 +127,11 @@ TWIN_IN_ROWS = 16_384  # ≈ 16 s of 1 kHz remote samples
 
 
 class VirtualInk:
-    """Proxy contact points with the twin board, in the twin board's frame, with force.
+    """Proxy contact points with the twin board, in the twin board's frame, with force and
+    ``seq``, the operator sample published in the same tick (the remote's real ink carries
+    the sample it executed, so the two inks can be paired point by point).
 
-    Stored in four ``array('d')`` columns: appending allocates no Python objects the cyclic
+    Stored in ``array`` columns: appending allocates no Python objects the cyclic
     garbage collector tracks, so a long drawing does not make full collections slower."""
 
     def __init__(self) -> None:
@@ -137,12 +139,14 @@ class VirtualInk:
         self.x_m = array("d")
         self.y_m = array("d")
         self.force_n = array("d")
+        self.seq = array("q")
 
-    def append(self, t_s: float, x_m: float, y_m: float, force_n: float) -> None:
+    def append(self, t_s: float, x_m: float, y_m: float, force_n: float, seq: int = -1) -> None:
         self.t_s.append(t_s)
         self.x_m.append(x_m)
         self.y_m.append(y_m)
         self.force_n.append(force_n)
+        self.seq.append(seq)
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -153,12 +157,13 @@ class VirtualInk:
             InkPoint(*row) for row in zip(self.t_s, self.x_m, self.y_m, self.force_n, strict=True)
         ]
 
-    def arrays(self) -> dict[str, list[float]]:
+    def arrays(self) -> dict[str, list[float] | list[int]]:
         return {
             "t_s": self.t_s.tolist(),
             "x_m": self.x_m.tolist(),
             "y_m": self.y_m.tolist(),
             "force_n": self.force_n.tolist(),
+            "seq": self.seq.tolist(),
         }
 
     def write_csv(self, path: Any) -> None:
@@ -621,6 +626,7 @@ class OperatorCore:
                 po[0],
                 po[1],
                 math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
+                self._seq,  # the sample _publish sends below, in this tick
             )
             if viz is not None:
                 viz.ink(DOMAIN, po, now_ns, object_id=ct.object_id)

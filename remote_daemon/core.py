@@ -216,6 +216,7 @@ class RemoteCore:
         self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
         self.ink = InkRecorder()
+        self._cmd_seq = -1  # the operator sample of the latest command (paired drawing error)
         self.viz = viz if viz is not None and viz.enabled else None
         self._viz_pen_down = False
         self.period_stats: PeriodStats | None = None  # set by the shell
@@ -560,6 +561,7 @@ class RemoteCore:
         self._cmd_pos = cmd
         self._cmd_quat = quat
         self.robot.command(cmd, quat, now_ns)
+        self._cmd_seq = op.seq
         c["commands"] += 1
         if op.seq != self._loop_b_seq:
             self._loop_b_seq = op.seq
@@ -590,6 +592,7 @@ class RemoteCore:
             contact.tip_board_m[0],
             contact.tip_board_m[1],
             math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
+            self._cmd_seq,
         )
         self.counters["ink_points"] += 1
         if self.viz is not None:  # ink lives in the board's frame, so it moves with the board

@@ -12,17 +12,20 @@ from numpy.typing import NDArray
 
 
 class InkRecorder:
-    """Append-only ink record: ``t_s``, ``x_m``, ``y_m`` (board frame), ``force_n``."""
+    """Append-only ink record: ``t_s``, ``x_m``, ``y_m`` (board frame), ``force_n``, and
+    ``seq``: the operator sample whose command the robot was executing (−1: none), so real
+    ink can be paired with the virtual ink made from the same sample."""
 
     def __init__(self, max_points: int = 10_000_000) -> None:
         self._t = array("d")
         self._x = array("d")
         self._y = array("d")
         self._f = array("d")
+        self._seq = array("q")
         self.max_points = max_points
         self.dropped = 0
 
-    def add(self, t_s: float, x_m: float, y_m: float, force_n: float) -> None:
+    def add(self, t_s: float, x_m: float, y_m: float, force_n: float, seq: int = -1) -> None:
         if len(self._t) >= self.max_points:
             self.dropped += 1
             return
@@ -30,6 +33,7 @@ class InkRecorder:
         self._x.append(x_m)
         self._y.append(y_m)
         self._f.append(force_n)
+        self._seq.append(seq)
 
     def __len__(self) -> int:
         return len(self._t)
@@ -49,6 +53,10 @@ class InkRecorder:
     @property
     def force_n(self) -> NDArray[np.float64]:
         return np.frombuffer(self._f, dtype=float).copy()
+
+    @property
+    def seq(self) -> NDArray[np.int64]:
+        return np.frombuffer(self._seq, dtype=np.int64).copy()
 
     def xy(self) -> NDArray[np.float64]:
         """(n, 2) board-frame points."""

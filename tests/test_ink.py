@@ -22,3 +22,10 @@ def test_arrays_and_csv(tmp_path: Path) -> None:
         rows = list(csv.reader(fh))
     assert rows[0] == ["t_s", "x_m", "y_m", "force_n"] and len(rows) == 11
     assert float(rows[5][1]) == 0.04
+
+
+def test_each_point_keeps_the_operator_sequence_number() -> None:
+    ink = InkRecorder()
+    ink.add(0.0, 0.0, 0.0, 1.0)  # no command yet
+    ink.add(1e-3, 0.001, 0.0, 1.0, seq=41)
+    assert ink.seq.tolist() == [-1, 41]
