@@ -16,6 +16,7 @@ from pathlib import Path
 
 from netem.config import JitterConfig
 from shared.errors import ProfileError
+from shared.files import decode_utf8
 
 _SQRT2 = math.sqrt(2.0)
 NETEM_DIST_SCALE = 8192
@@ -42,7 +43,7 @@ def read_table_file(path: Path) -> list[float]:
     """Numbers from a whitespace separated file ('#' comments). A netem ``.dist`` file
     (integers in units of sigma·8192) is recognised by its integer values and rescaled."""
     try:
-        text = path.read_text()
+        text = decode_utf8(path.read_bytes(), "delay table", path, ProfileError)
     except OSError as err:
         raise ProfileError(f"delay table {str(path)!r}: cannot read: {err.strerror}") from None
     values: list[float] = []
@@ -163,7 +164,7 @@ class DelayTrace:
 def read_delay_trace(path: Path) -> DelayTrace:
     """Parse a delay-trace CSV (see :class:`netem.config.DelayTraceConfig`)."""
     try:
-        text = path.read_text()
+        text = decode_utf8(path.read_bytes(), "delay trace", path, ProfileError)
     except OSError as err:
         raise ProfileError(f"delay trace {str(path)!r}: cannot read: {err.strerror}") from None
     times: list[float] = []

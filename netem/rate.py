@@ -14,6 +14,7 @@ from pathlib import Path
 
 from netem.config import MahimahiTraceConfig, RateConfig
 from shared.errors import ProfileError
+from shared.files import decode_utf8
 
 MTU_BYTES = 1500
 
@@ -60,7 +61,7 @@ class RateLimiter:
 def read_mahimahi(path: Path) -> list[int]:
     """Parse a Mahimahi trace: one non-negative integer (ms) per line, non-decreasing."""
     try:
-        text = path.read_text()
+        text = decode_utf8(path.read_bytes(), "mahimahi trace", path, ProfileError)
     except OSError as err:
         raise ProfileError(f"mahimahi trace {str(path)!r}: cannot read: {err.strerror}") from None
     out: list[int] = []

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import io
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -32,6 +33,7 @@ from operator_daemon.frames import IDENTITY_Q, Pose, Quat, Vec3, transform_point
 from operator_daemon.patterns import CsvPath, Path, Pattern, PatternConfig
 from shared.config import Frozen
 from shared.errors import ConfigError, DeviceError, WireError
+from shared.files import check_position_m, read_text
 from shared.keys import Keys
 from shared.transport import DataClass, RingInbox, Transport
 
@@ -276,34 +278,39 @@ class ReplayDevice(HapticDevice):
 
     @classmethod
     def load(cls, path: FsPath, **kwargs: object) -> ReplayDevice:
+        """Read a :class:`DeviceRecorder` CSV; a missing, unreadable or non-UTF-8 file, a bad
+        row or a position outside ±10 m is a ConfigError naming file, line and column."""
         rows: list[DeviceState] = []
+        text = read_text(path, "replay file", ConfigError)
         try:
-            with path.open(newline="") as fh:
-                reader = csv.reader(fh)
-                header = next(reader, None)
-                if header is None or tuple(header) != _REC_HEADER:
-                    raise ConfigError(
-                        f"replay file {str(path)!r}: header must be {','.join(_REC_HEADER)}"
+            reader = csv.reader(io.StringIO(text, newline=""))
+            header = next(reader, None)
+            if header is None or tuple(header) != _REC_HEADER:
+                raise ConfigError(
+                    f"replay file {str(path)!r}: header must be {','.join(_REC_HEADER)}"
+                )
+            for line, rec in enumerate(reader, start=2):
+                where = f"replay file {str(path)!r} line {line}"
+                try:
+                    v = [float(x) for x in rec]
+                    if len(v) != len(_REC_HEADER) or not all(math.isfinite(x) for x in v):
+                        raise ValueError(f"expected {len(_REC_HEADER)} finite numbers")
+                except ValueError as err:
+                    raise ConfigError(f"{where}: {err}") from None
+                for col in (1, 2, 3):
+                    check_position_m(v[col], _REC_HEADER[col], where, ConfigError)
+                rows.append(
+                    DeviceState(
+                        (v[1], v[2], v[3]),
+                        (v[4], v[5], v[6], v[7]),
+                        (v[8], v[9], v[10]),
+                        int(v[11]),
+                        bool(v[12]),
+                        int(v[0]),
                     )
-                for line, rec in enumerate(reader, start=2):
-                    try:
-                        v = [float(x) for x in rec]
-                        if len(v) != len(_REC_HEADER) or not all(math.isfinite(x) for x in v):
-                            raise ValueError(f"expected {len(_REC_HEADER)} finite numbers")
-                    except ValueError as err:
-                        raise ConfigError(f"replay file {str(path)!r} line {line}: {err}") from None
-                    rows.append(
-                        DeviceState(
-                            (v[1], v[2], v[3]),
-                            (v[4], v[5], v[6], v[7]),
-                            (v[8], v[9], v[10]),
-                            int(v[11]),
-                            bool(v[12]),
-                            int(v[0]),
-                        )
-                    )
-        except OSError as err:
-            raise ConfigError(f"replay file {str(path)!r}: {err.strerror}") from None
+                )
+        except csv.Error as err:
+            raise ConfigError(f"replay file {str(path)!r}: {err}") from None
         return cls(rows, **kwargs)  # type: ignore[arg-type]
 
     @property

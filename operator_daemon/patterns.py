@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path as FsPath
@@ -29,6 +30,7 @@ from pydantic import Field
 
 from shared.config import Frozen
 from shared.errors import ConfigError
+from shared.files import check_position_m, read_text
 
 Point2 = tuple[float, float]
 Stroke = tuple[Point2, ...]
@@ -232,29 +234,41 @@ class CsvPath:
 
     @classmethod
     def load(cls, path: FsPath) -> CsvPath:
-        """Read ``path``; a missing file or a bad row is a ConfigError naming file and line."""
+        """Read ``path``; a missing, unreadable or non-UTF-8 file, a bad row or a position
+        outside ±10 m (:func:`shared.files.check_position_m`) is a ConfigError naming file,
+        line and column."""
+        text = read_text(path, "CSV path", ConfigError)
+        reader = csv.DictReader(io.StringIO(text, newline=""))
         try:
-            with path.open(newline="") as fh:
-                reader = csv.DictReader(fh)
-                fields = reader.fieldnames or []
-                missing = {"t_s", "x_m", "y_m", "z_m"} - set(fields)
-                if missing:
-                    raise ConfigError(
-                        f"CSV path {str(path)!r}: header {fields!r} lacks {sorted(missing)}"
-                    )
-                rows = []
-                for line, rec in enumerate(reader, start=2):
+            fields = reader.fieldnames or []
+            missing = {"t_s", "x_m", "y_m", "z_m"} - set(fields)
+            if missing:
+                raise ConfigError(
+                    f"CSV path {str(path)!r}: header {fields!r} lacks {sorted(missing)}"
+                )
+            rows = []
+            for line, rec in enumerate(reader, start=2):
+                where = f"CSV path {str(path)!r} line {line}"
+                vals = []
+                for k in ("t_s", "x_m", "y_m", "z_m"):
                     try:
-                        vals = [float(rec[k]) for k in ("t_s", "x_m", "y_m", "z_m")]
-                        engage = rec.get("engage")
-                        pen = True if engage in (None, "") else bool(int(float(engage)))
-                    except (TypeError, ValueError) as err:
-                        raise ConfigError(f"CSV path {str(path)!r} line {line}: {err}") from None
-                    if not all(math.isfinite(v) for v in vals):
-                        raise ConfigError(f"CSV path {str(path)!r} line {line}: non-finite value")
-                    rows.append((vals[0], vals[1], vals[2], vals[3], pen))
-        except OSError as err:
-            raise ConfigError(f"CSV path {str(path)!r}: {err.strerror}") from None
+                        vals.append(float(rec[k]))
+                    except (TypeError, ValueError):
+                        raise ConfigError(
+                            f"{where} column {k}: {rec[k]!r} is not a number"
+                        ) from None
+                if not math.isfinite(vals[0]):
+                    raise ConfigError(f"{where} column t_s: non-finite value {vals[0]!r}")
+                for k, v in zip(("x_m", "y_m", "z_m"), vals[1:], strict=True):
+                    check_position_m(v, k, where, ConfigError)
+                engage = rec.get("engage")
+                try:
+                    pen = True if engage in (None, "") else bool(int(float(engage)))
+                except (TypeError, ValueError, OverflowError):
+                    raise ConfigError(f"{where} column engage: {engage!r} is not 0 or 1") from None
+                rows.append((vals[0], vals[1], vals[2], vals[3], pen))
+        except csv.Error as err:
+            raise ConfigError(f"CSV path {str(path)!r}: {err}") from None
         return cls(rows)
 
     @property

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import bisect
 import csv
+import io
 import math
 import tomllib
 from dataclasses import dataclass, replace
@@ -53,6 +54,7 @@ from pydantic import Field, ValidationError, model_validator
 
 from shared.config import Frozen, format_validation_error
 from shared.errors import SceneError
+from shared.files import check_position_m, read_text
 from shared.motion import Lateral, MotionLaw, Tilt
 from shared.wire.messages import (
     Geometry,
@@ -216,22 +218,27 @@ class MotionFile:
 
     def __init__(self, path: Path) -> None:
         rows: list[list[float]] = []
+        text = read_text(path, "motion file", SceneError)
         try:
-            with path.open(newline="") as fh:
-                for i, row in enumerate(csv.reader(fh)):
-                    if not row or row[0].strip().startswith("#"):
-                        continue
-                    try:
-                        vals = [float(x) for x in row]
-                    except ValueError:
-                        if i == 0:
-                            continue  # header
-                        raise SceneError(f"{path}:{i + 1}: not numbers: {row}") from None
-                    if len(vals) != 8 or not all(math.isfinite(v) for v in vals):
-                        raise SceneError(f"{path}:{i + 1}: expected 8 finite values, got {row}")
-                    rows.append(vals)
-        except OSError as err:
-            raise SceneError(f"motion file {str(path)!r} cannot be read: {err}") from None
+            for i, row in enumerate(csv.reader(io.StringIO(text, newline=""))):
+                if not row or row[0].strip().startswith("#"):
+                    continue
+                try:
+                    vals = [float(x) for x in row]
+                except ValueError:
+                    if i == 0:
+                        continue  # header
+                    raise SceneError(f"{path}:{i + 1}: not numbers: {row}") from None
+                if len(vals) != 8 or not all(math.isfinite(v) for v in vals):
+                    raise SceneError(f"{path}:{i + 1}: expected 8 finite values, got {row}")
+                where = f"motion file {str(path)!r} line {i + 1}"
+                for col, name in ((1, "x_m"), (2, "y_m"), (3, "z_m")):
+                    check_position_m(vals[col], name, where, SceneError)
+                if math.hypot(*vals[4:]) < 1e-9:
+                    raise SceneError(f"{path}:{i + 1}: the quaternion is zero, got {row}")
+                rows.append(vals)
+        except csv.Error as err:
+            raise SceneError(f"motion file {str(path)!r}: {err}") from None
         if len(rows) < 2:
             raise SceneError(f"motion file {str(path)!r}: needs at least two rows")
         arr = np.array(rows)

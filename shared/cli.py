@@ -26,14 +26,15 @@ TOML file (``zenoh.mode``, ``zenoh.connect``, ``zenoh.listen``, ``zenoh.config_f
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import socket
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
 
-from shared.errors import TeleopError
+from shared.errors import ConfigError, TeleopError
 
 T = TypeVar("T")
 
@@ -117,12 +118,15 @@ def zenoh_overrides(
 ) -> dict[str, Any]:
     """Dotted overrides for :func:`shared.config.load` from the shared options; only the
     options actually given appear. ``zenoh_prefix`` is where the daemon's config keeps its
-    :class:`~shared.config.ZenohConfig` (``""`` when the model *is* a ZenohConfig)."""
+    :class:`~shared.config.ZenohConfig` (``""`` when the model *is* a ZenohConfig). Every
+    ``--connect`` host must resolve (:func:`check_hosts_resolve`), else a ConfigError naming
+    the option and the endpoint: zenoh would start and retry it silently forever."""
     base = f"{zenoh_prefix}." if zenoh_prefix else ""
     out: dict[str, Any] = {}
     if mode is not None:
         out[f"{base}mode"] = mode
     if connect:
+        check_hosts_resolve(connect, "--connect")
         out[f"{base}connect"] = list(connect)
     if listen:
         out[f"{base}listen"] = list(listen)
@@ -131,6 +135,35 @@ def zenoh_overrides(
     if session is not None:
         out[session_key] = session
     return out
+
+
+def endpoint_host(endpoint: str) -> str | None:
+    """The host of ``proto/host:port[#...]`` (IPv6 brackets dropped); None for a unix socket
+    or an endpoint that does not have that shape (the config validator names those)."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or proto == "unixsock-stream":
+        return None
+    host, colon, _port = rest.split("#", 1)[0].rpartition(":")
+    if not colon or not host:
+        return None
+    return host[1:-1] if host.startswith("[") and host.endswith("]") else host
+
+
+def check_hosts_resolve(endpoints: Sequence[str], option: str) -> None:
+    """Raise a ConfigError naming ``option`` and the endpoint if a host name in
+    ``endpoints`` does not resolve. Zenoh itself would keep retrying such an endpoint in the
+    background, so a typo would start a daemon that silently never connects."""
+    for endpoint in endpoints:
+        host = endpoint_host(endpoint)
+        if host is None:
+            continue
+        try:
+            socket.getaddrinfo(host, None)
+        except (OSError, UnicodeError) as err:
+            reason = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+            raise ConfigError(
+                f"{option} {endpoint!r}: host {host!r} does not resolve ({reason})"
+            ) from None
 
 
 def error_line(err: TeleopError) -> str:

@@ -17,6 +17,7 @@ from typing import Any, Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from shared.errors import ConfigError
+from shared.files import decode_utf8, describe_os_error
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -101,12 +102,19 @@ def validate(model: type[M], data: Mapping[str, Any]) -> M:
 
 
 def read_toml(path: Path) -> dict[str, Any]:
-    """Read a TOML file; a missing or unparsable file is a ConfigError naming the file."""
+    """Read a TOML file; a missing, unreadable (a directory), non-UTF-8 or unparsable file is
+    a ConfigError naming the file."""
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"config file {str(path)!r} does not exist") from None
+    except OSError as err:  # a directory, no permission, ...
+        raise ConfigError(
+            f"config file {str(path)!r} cannot be read: {describe_os_error(err)}"
+        ) from None
+    text = decode_utf8(data, "config file", path, ConfigError)
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"config file {str(path)!r} is not valid TOML: {err}") from None
 

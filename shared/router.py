@@ -23,7 +23,7 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import ListenOpt, ZenohConfigOpt
+from shared.cli import ListenOpt, ZenohConfigOpt, check_hosts_resolve
 from shared.config import ZenohConfig, validate
 from shared.errors import ConfigError, TeleopError
 from shared.zenoh_transport import ZenohTransport
@@ -34,9 +34,11 @@ def router_config(
     connect: list[str] | tuple[str, ...] = (),
     config_file: Path | None = None,
 ) -> ZenohConfig:
-    """The router's Zenoh settings (router mode, scouting off)."""
+    """The router's Zenoh settings (router mode, scouting off); every ``connect`` host must
+    resolve."""
     if not listen:
         raise ConfigError("listen = []: a router needs at least one --listen endpoint")
+    check_hosts_resolve(connect, "--connect")
     return validate(
         ZenohConfig,
         {
