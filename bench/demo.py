@@ -33,6 +33,7 @@ import numpy as np
 import typer
 
 from bench import targets as tg
+from shared.realtime import DEFAULT_FIFO_PRIORITY
 
 DEFAULT_DIR = Path("runs")
 
@@ -210,7 +211,7 @@ def demo_options(
     duration_s: float | None = None,
     seed: int = 1,
     viz_rrd: bool = True,
-    sched_fifo_priority: int | None = None,
+    sched_fifo_priority: int | None = DEFAULT_FIFO_PRIORITY,
 ) -> Any:
     """The demo's :class:`bench.live.LiveOptions` (also what ``teleop-bench profile`` runs)."""
     from bench.drawing import BoardMotion
@@ -355,12 +356,19 @@ def conclude(
         "cpu": {k: dict(v) for k, v in cpu.items()},
         "figures": figures,
         "rate_target_hz": rate_hz,
+        "scheduling": dict(getattr(res, "scheduling", None) or {}),
         "targets": [v.as_dict() for v in verdicts],
         "passed": code == 0,
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     console.rule("summary")
-    for line in [*summary_lines(res, score, loops), *cpu_lines(cpu, background_load)]:
+    sched = getattr(res, "scheduling", None) or {}
+    sched_line = "scheduling: " + ", ".join(f"{k} {v}" for k, v in sched.items())
+    for line in [
+        *summary_lines(res, score, loops),
+        *cpu_lines(cpu, background_load),
+        sched_line,
+    ]:
         console.print(line, highlight=False, markup=False)
     console.rule("targets")
     note = (
@@ -410,14 +418,15 @@ def register(app: typer.Typer) -> None:
             ),
         ] = 0,
         sched_fifo: Annotated[
-            int | None,
+            int,
             typer.Option(
-                min=1,
+                min=0,
                 max=99,
-                help="run both daemons SCHED_FIFO at this priority (every thread of each "
-                "process; needs root or CAP_SYS_NICE)",
+                help="both daemons' SCHED_FIFO priority (every thread of each process; the "
+                "emulator one above; needs root or CAP_SYS_NICE, else the normal class with "
+                "a warning); 0: the normal class",
             ),
-        ] = None,
+        ] = DEFAULT_FIFO_PRIORITY,
         out: Annotated[
             Path | None, typer.Option(help="output directory (default runs/demo-<timestamp>)")
         ] = None,

@@ -48,6 +48,7 @@ from typing import Any, Self
 import numpy as np
 
 from shared.errors import TeleopError
+from shared.realtime import DEFAULT_FIFO_PRIORITY
 from shared.testing import LOOPBACK, ChildProcess, free_tcp_port, free_udp_port
 
 READY_TIMEOUT_S = 60.0  # start-up of a daemon (PyBullet, URDF, Zenoh) on a loaded 2-core box
@@ -171,8 +172,9 @@ class LiveOptions:
     tcp_loss: str | None = None
     jitter_mode: str | None = None  # both daemons' jitter.mode ("passthrough": no buffer)
     # both daemons' realtime.sched_fifo_priority (every thread of the process SCHED_FIFO:
-    # a thread holding the GIL is then never preempted by ordinary load); None: normal
-    sched_fifo_priority: int | None = None
+    # a thread holding the GIL is then never preempted by ordinary load), the emulator one
+    # above; 0 or None: the normal class for all three
+    sched_fifo_priority: int | None = DEFAULT_FIFO_PRIORITY
     # a reference path t_s,x_m,y_m,z_m[,engage] the operator draws instead of the pattern,
     # in the twin board's frame (device.kind = "csv", csv_frame = "board", as bench.sim does)
     csv_path: str | None = None
@@ -197,6 +199,21 @@ class LiveResult:
     remote_log: list[str] = field(default_factory=list)
     wall_s: float = 0.0
     proxy_tap: dict[str, Any] | None = None  # the emulator's kinematic hand-off times
+    # the scheduling class each process ran in: "SCHED_FIFO <priority>" or "normal …"
+    scheduling: dict[str, str] = field(default_factory=dict)
+
+
+def scheduling_of(log: Sequence[str], requested: int | None) -> str:
+    """A daemon's scheduling class from its log (:func:`shared.realtime.loop_thread_setup`
+    logs either the SCHED_FIFO set-up or the refusal)."""
+    if not requested:
+        return "normal"
+    for line in log:
+        if "in SCHED_FIFO, priority" in line:
+            return f"SCHED_FIFO {requested}"
+        if "sched_fifo_priority" in line and "refused" in line:
+            return "normal (SCHED_FIFO refused)"
+    return "unknown"
 
 
 def read_ink_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -298,6 +315,7 @@ class LiveSession:
         }
         self.remote: ChildProcess | None = None
         self.proxy: ChildProcess | None = None
+        self.proxy_scheduling = "none (no emulator)"
         self.operator: ChildProcess | None = None
         self.remote_starts = 0
         self._started = 0.0
@@ -329,8 +347,7 @@ class LiveSession:
         rcfg: dict[str, Any] = {"observer": {"seed": o.seed}}
         if o.jitter_mode is not None:
             rcfg["jitter"] = {"mode": o.jitter_mode}
-        if o.sched_fifo_priority is not None:
-            rcfg["realtime"] = {"sched_fifo_priority": o.sched_fifo_priority}
+        rcfg["realtime"] = {"sched_fifo_priority": o.sched_fifo_priority or 0}
         f["remote_config"].write_text(to_toml(rcfg))
         argv = [
             *_cli("remote_daemon.cli"),
@@ -393,8 +410,7 @@ class LiveSession:
         ocfg: dict[str, Any] = {"device": device}
         if o.jitter_mode is not None:
             ocfg["jitter"] = {"mode": o.jitter_mode}
-        if o.sched_fifo_priority is not None:
-            ocfg["realtime"] = {"sched_fifo_priority": o.sched_fifo_priority}
+        ocfg["realtime"] = {"sched_fifo_priority": o.sched_fifo_priority or 0}
         f["operator_config"].write_text(to_toml(ocfg))
         tcp, udp = (
             (self.remote_tcp, self.remote_udp) if o.direct else (self.proxy_tcp, self.proxy_udp)
@@ -438,10 +454,13 @@ class LiveSession:
         self.start_remote()
         if not self.opts.direct:
             self.proxy = ChildProcess(self.proxy_argv())
-            if self.opts.sched_fifo_priority is not None:
+            self.proxy_scheduling = "normal"
+            if self.opts.sched_fifo_priority:
                 # the emulator stands for the network, which the endpoints' CPU load never
                 # delays: one priority above the daemons, or they starve its delivery thread
-                fifo_process(self.proxy.proc.pid, self.opts.sched_fifo_priority + 1)
+                prio = self.opts.sched_fifo_priority + 1
+                ok = fifo_process(self.proxy.proc.pid, prio)
+                self.proxy_scheduling = f"SCHED_FIFO {prio}" if ok else "normal (refused)"
             deadline = time.monotonic() + READY_TIMEOUT_S
             while not self.files["proxy_ready"].exists():
                 if self.proxy.proc.poll() is not None or time.monotonic() > deadline:
@@ -531,6 +550,7 @@ class LiveSession:
         real_xy, real_f = read_ink_csv(f["remote_ink"])
         virt_xy, virt_f = read_ink_csv(f["virtual_ink"])
         recs = [p for p in (f["remote_rrd"], f["operator_rrd"]) if p.exists()]
+        o_fifo = self.opts.sched_fifo_priority
         return LiveResult(
             self.out_dir,
             real_xy,
@@ -545,6 +565,13 @@ class LiveSession:
             list(self.remote.stderr_lines) if self.remote else [],
             self.elapsed_s(),
             _read_json(f["proxy_tap"]),
+            {
+                "operator": scheduling_of(
+                    self.operator.stderr_lines if self.operator else [], o_fifo
+                ),
+                "remote": scheduling_of(self.remote.stderr_lines if self.remote else [], o_fifo),
+                "emulator": self.proxy_scheduling,
+            },
         )
 
     def close(self) -> None:

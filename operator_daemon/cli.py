@@ -155,8 +155,8 @@ def run(
         int | None,
         typer.Option(
             "--sched-fifo-priority",
-            help="Opt-in: run the 1 kHz thread in SCHED_FIFO at this priority (1-99; needs "
-            "CAP_SYS_NICE, else a warning).",
+            help="SCHED_FIFO priority of the daemon's threads (1-99, default 10 when the OS "
+            "permits: root or CAP_SYS_NICE, else a warning); 0: the normal class.",
         ),
     ] = None,
     sched_fifo_scope: Annotated[

@@ -1,5 +1,16 @@
 """Real-time set-up of a daemon shell: the interpreter (GC, GIL switch interval) and the
-1 kHz thread (opt-in CPU affinity and SCHED_FIFO). Both daemons' shells use it.
+1 kHz thread (SCHED_FIFO when the OS permits it, opt-in CPU affinity). Both daemons' shells
+use it.
+
+SCHED_FIFO is on by default (priority :data:`DEFAULT_FIFO_PRIORITY`), as in any real-time
+robot stack (ros2_control, libfranka): the two daemons, the emulator and a user's browser
+share two cores, and in the normal class the kernel preempts a daemon mid-tick for whatever
+else is runnable. Measured with ``teleop-bench demo`` on the 2-core VM (5g-single): remote
+loop 980-994 Hz in the normal class, 998 Hz with SCHED_FIFO; with one core kept busy by
+another process, 809 Hz vs ≥ 995 Hz. The loop sleeps between ticks, and the kernel's
+real-time throttling (``sched_rt_runtime_us``, 95 % by default) keeps a runaway from freezing
+the machine. Without the privilege (not root, no CAP_SYS_NICE or rtprio limit) the daemon
+logs a warning and runs in the normal class; ``sched_fifo_priority = 0`` turns it off.
 
 After start-up the heap is collected once and frozen (``gc.freeze()``: the tens of thousands of
 module/PyBullet/zenoh objects never take part in a collection again) and the generation-0
@@ -29,6 +40,10 @@ from shared.config import Frozen
 
 log = logging.getLogger(__name__)
 
+# the default real-time priority of both daemons' threads: low among real-time tasks (the
+# kernel's own threads and a robot driver's run above it), above every ordinary process
+DEFAULT_FIFO_PRIORITY = 10
+
 
 class RealtimeConfig(Frozen):
     """How the daemon shell sets up the 1 kHz thread and the interpreter (all opt-in except
@@ -51,7 +66,11 @@ class RealtimeConfig(Frozen):
         default=None, description="pin the 1 kHz thread to these CPUs"
     )
     sched_fifo_priority: int | None = Field(
-        default=None, ge=1, le=99, description="SCHED_FIFO priority of the 1 kHz thread"
+        default=DEFAULT_FIFO_PRIORITY,
+        ge=0,
+        le=99,
+        description="SCHED_FIFO priority (1-99) when the OS permits it (root, CAP_SYS_NICE or "
+        "an rtprio limit; else a warning and the normal class); 0 or None: the normal class",
     )
     sched_fifo_scope: Literal["loop", "process"] = Field(
         default="process",
@@ -80,7 +99,7 @@ def loop_thread_setup(rt: RealtimeConfig) -> None:
             log.info("1 kHz thread pinned to CPUs %s", sorted(rt.cpu_affinity))
         except (OSError, ValueError) as err:
             log.warning("realtime.cpu_affinity = %s refused: %s", list(rt.cpu_affinity), err)
-    if rt.sched_fifo_priority is not None:
+    if rt.sched_fifo_priority:
         try:
             param = os.sched_param(rt.sched_fifo_priority)
             os.sched_setscheduler(0, os.SCHED_FIFO, param)
@@ -97,7 +116,12 @@ def loop_thread_setup(rt: RealtimeConfig) -> None:
             )
         except (OSError, AttributeError) as err:
             log.warning(
-                "realtime.sched_fifo_priority = %d refused: %s", rt.sched_fifo_priority, err
+                "realtime.sched_fifo_priority = %d refused (%s): the 1 kHz loop runs in the "
+                "normal scheduling class and may miss deadlines when the machine is busy; "
+                "run as root, grant CAP_SYS_NICE or an rtprio limit, or set it to 0 to "
+                "silence this",
+                rt.sched_fifo_priority,
+                err,
             )
 
 

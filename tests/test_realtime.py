@@ -1,0 +1,44 @@
+"""The real-time defaults: SCHED_FIFO when permitted, off with 0, and how the bench reads it."""
+
+from __future__ import annotations
+
+import logging
+import os
+
+import pytest
+
+from bench.live import scheduling_of
+from shared.realtime import DEFAULT_FIFO_PRIORITY, RealtimeConfig, loop_thread_setup
+
+
+def test_sched_fifo_is_on_by_default_and_zero_turns_it_off() -> None:
+    assert RealtimeConfig().sched_fifo_priority == DEFAULT_FIFO_PRIORITY == 10
+    assert RealtimeConfig(sched_fifo_priority=0).sched_fifo_priority == 0
+
+
+def test_zero_leaves_the_thread_in_the_normal_class(caplog: pytest.LogCaptureFixture) -> None:
+    before = os.sched_getscheduler(0)
+    with caplog.at_level(logging.INFO):
+        loop_thread_setup(RealtimeConfig(sched_fifo_priority=0))
+    assert os.sched_getscheduler(0) == before
+    assert "SCHED_FIFO" not in caplog.text
+
+
+def test_a_refusal_is_a_warning_that_says_what_to_do(
+    caplog: pytest.LogCaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def refuse(*_args: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    with caplog.at_level(logging.WARNING):
+        loop_thread_setup(RealtimeConfig())
+    assert "refused" in caplog.text and "CAP_SYS_NICE" in caplog.text
+    assert scheduling_of(caplog.text.splitlines(), 10) == "normal (SCHED_FIFO refused)"
+
+
+def test_scheduling_of_reads_the_daemon_log() -> None:
+    log = ["INFO shared.realtime: 1 kHz thread in SCHED_FIFO, priority 10 (and 6 other threads)"]
+    assert scheduling_of(log, 10) == "SCHED_FIFO 10"
+    assert scheduling_of(log, 0) == "normal"
+    assert scheduling_of([], 10) == "unknown"
