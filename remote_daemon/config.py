@@ -12,6 +12,7 @@ from remote_daemon.observer import ObserverConfig
 from remote_daemon.robot import TOOL_DOWN_XYZW, SimRobotConfig
 from shared.config import Frozen, ZenohConfig
 from shared.jitter import JitterConfig
+from shared.ratelimit import TokenBucketConfig
 from shared.realtime import RealtimeConfig
 from shared.viz import VizConfig
 
@@ -50,6 +51,10 @@ class RemoteConfig(Frozen):
     epoch: int | None = Field(default=None, ge=0, description="session epoch (None: random)")
     loop_c_capacity: int = Field(default=100_000, ge=1)
     viz_interval_ms: float = Field(default=20.0, gt=0.0)
+    # the model_snapshot queryable: queries beyond this rate, and any that is not a
+    # SnapshotRequest of at most snapshot_request_max_bytes, are counted and not answered
+    snapshot_rate: TokenBucketConfig = TokenBucketConfig(rate_per_s=5.0, burst=5)
+    snapshot_request_max_bytes: int = Field(default=4096, ge=4, le=1 << 20)
     duration_s: float | None = Field(default=None, gt=0.0)
     outputs: RemoteOutputs = RemoteOutputs()
     viz: VizConfig = VizConfig()

@@ -61,6 +61,7 @@ from shared.errors import TransportError, WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, session_tag
 from shared.loop import PeriodStats, overload_values
+from shared.ratelimit import TokenBucket
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
 from shared.viz import VizSink
 from shared.wire.kinematic import (
@@ -221,6 +222,7 @@ class RemoteCore:
         self._viz_pen_down = False
         self.period_stats: PeriodStats | None = None  # set by the shell
         self.epoch = cfg.epoch if cfg.epoch is not None else secrets.randbits(62)
+        self._snapshot_bucket = TokenBucket(cfg.snapshot_rate)  # before the queryable
         # inboxes and publishers
         self._kin = RingInbox(maxlen=256)
         self._ctl_in = FifoInbox()
@@ -286,6 +288,8 @@ class RemoteCore:
                 "published",
                 "model_published",
                 "snapshots_served",
+                "snapshots_rate_limited",
+                "snapshot_queries_malformed",
                 "clock_probes",
                 "heartbeats_sent",
                 "heartbeats_received",
@@ -304,14 +308,28 @@ class RemoteCore:
     # -- queryable (transport thread: only returns cached bytes) ---------------------------
 
     def _serve_snapshot(self, payload: bytes) -> bytes | None:
-        self.counters["snapshots_served"] += 1
+        """The cached snapshot, for a well-formed ``SnapshotRequest`` within the rate limit
+        (``snapshot_rate``, on the transport's clock). A payload larger than
+        ``snapshot_request_max_bytes`` or not a SnapshotRequest is counted
+        (``snapshot_queries_malformed``, ``malformed_dropped``) and a query over the limit
+        (``snapshots_rate_limited``); neither is answered, so garbage costs no scene upload."""
+        c = self.counters
+        if len(payload) > self.config.snapshot_request_max_bytes:
+            c["snapshot_queries_malformed"] += 1
+            c["malformed_dropped"] += 1
+            return None
         try:
             req = decode_message(payload)
         except WireError:
-            self.counters["malformed_dropped"] += 1
-            return self._snapshot_bytes
+            req = None
         if not isinstance(req, SnapshotRequest):
-            self.counters["malformed_dropped"] += 1
+            c["snapshot_queries_malformed"] += 1
+            c["malformed_dropped"] += 1
+            return None
+        if not self._snapshot_bucket.allow(self.transport.now_ns()):
+            c["snapshots_rate_limited"] += 1
+            return None
+        c["snapshots_served"] += 1
         return self._snapshot_bytes
 
     # -- the tick --------------------------------------------------------------------------
