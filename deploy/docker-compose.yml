@@ -3,6 +3,8 @@
 #   TELEOP_PROFILE=5g-single docker compose -f deploy/docker-compose.yml up --build
 # Each end shapes its own egress (+ ingress via ifb) with its side of the profile, so ONE end
 # carrying the whole profile is enough: the remote (side b) shapes, the operator does not.
+# Plain TCP/UDP on a private Docker network, so every command says --insecure (a loud warning);
+# across a real network use TLS certificates instead: docs/security.md.
 # Profiles (optional):  --profile userspace  the userspace emulator between them instead
 #                       --profile router     a Zenoh router (multi-host / multi-session)
 name: teleop
@@ -28,6 +30,7 @@ services:
     command:
       - teleop-remote
       - run
+      - --insecure
       - --session
       - ${TELEOP_SESSION:-demo}
       - --listen
@@ -47,6 +50,7 @@ services:
     command:
       - teleop-operator
       - run
+      - --insecure
       - --session
       - ${TELEOP_SESSION:-demo}
       - --connect
@@ -78,6 +82,7 @@ services:
     command:
       - teleop-operator
       - run
+      - --insecure
       - --session
       - ${TELEOP_SESSION:-demo}
       - --connect
@@ -91,6 +96,7 @@ services:
     profiles: [router]
     command:
       - teleop-router
+      - --insecure
       - --listen
       - tcp/0.0.0.0:7447
       - --listen

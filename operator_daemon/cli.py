@@ -13,8 +13,10 @@ from operator_daemon.config import OperatorConfig
 from shared.cli import (
     ConfigFileOpt,
     ConnectOpt,
+    InsecureOpt,
     ListenOpt,
     ModeOpt,
+    SecurityOpt,
     SessionOpt,
     VizAddressOpt,
     VizOpt,
@@ -64,6 +66,8 @@ def run(
     connect: ConnectOpt = None,
     listen: ListenOpt = None,
     zenoh_config: ZenohConfigOpt = None,
+    security: SecurityOpt = None,
+    insecure: InsecureOpt = False,
     session: SessionOpt = None,
     duration_s: Annotated[
         float | None,
@@ -175,7 +179,9 @@ def run(
     ] = None,
 ) -> None:
     """Run the operator daemon (a 1 kHz loop) until SIGINT/SIGTERM or --duration-s."""
-    overrides: dict[str, Any] = zenoh_overrides(mode, connect, listen, zenoh_config, session)
+    overrides: dict[str, Any] = zenoh_overrides(
+        mode, connect, listen, zenoh_config, session, security=security, insecure=insecure
+    )
     overrides.update(viz_overrides(viz, viz_address, viz_rrd, viz_web_port))
     for key, value in (
         ("duration_s", duration_s),

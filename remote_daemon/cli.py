@@ -15,8 +15,10 @@ from remote_daemon.scene import Scene, load_scene
 from shared.cli import (
     ConfigFileOpt,
     ConnectOpt,
+    InsecureOpt,
     ListenOpt,
     ModeOpt,
+    SecurityOpt,
     SessionOpt,
     VizAddressOpt,
     VizOpt,
@@ -51,6 +53,8 @@ def run(
     connect: ConnectOpt = None,
     listen: ListenOpt = None,
     zenoh_config: ZenohConfigOpt = None,
+    security: SecurityOpt = None,
+    insecure: InsecureOpt = False,
     session: SessionOpt = None,
     duration_s: Annotated[
         float | None, typer.Option("--duration-s", help="Stop after this many seconds.")
@@ -91,7 +95,9 @@ def run(
     viz_web_port: VizWebPortOpt = None,
 ) -> None:
     """Run the remote daemon (a 1 kHz loop) until SIGINT/SIGTERM or --duration-s."""
-    overrides: dict[str, Any] = zenoh_overrides(mode, connect, listen, zenoh_config, session)
+    overrides: dict[str, Any] = zenoh_overrides(
+        mode, connect, listen, zenoh_config, session, security=security, insecure=insecure
+    )
     overrides.update(viz_overrides(viz, viz_address, viz_rrd, viz_web_port))
     for key, value in (
         ("duration_s", duration_s),

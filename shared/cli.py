@@ -9,9 +9,13 @@ The options are typer ``Annotated`` aliases, defined once::
         connect: ConnectOpt = None,
         listen: ListenOpt = None,
         zenoh_config: ZenohConfigOpt = None,
+        security: SecurityOpt = None,
+        insecure: InsecureOpt = False,
         session: SessionOpt = None,
     ) -> None:
-        overrides = zenoh_overrides(mode, connect, listen, zenoh_config, session)
+        overrides = zenoh_overrides(
+            mode, connect, listen, zenoh_config, session, security=security, insecure=insecure
+        )
         cfg = load(DaemonConfig, config, overrides)
         asyncio.run(daemon.run(cfg))
 
@@ -20,7 +24,8 @@ The options are typer ``Annotated`` aliases, defined once::
 
 :func:`zenoh_overrides` returns the dotted keys :func:`shared.config.load` applies on top of the
 TOML file (``zenoh.mode``, ``zenoh.connect``, ``zenoh.listen``, ``zenoh.config_file``,
-``session``); options left out are absent, so the file's values stay. :func:`run_cli` catches
+``zenoh.security``, ``zenoh.insecure``, ``session``); options left out are absent, so the
+file's values stay. :func:`run_cli` catches
 :class:`~shared.errors.TeleopError`, prints ``Type: message`` to stderr and exits 1.
 """
 
@@ -65,6 +70,23 @@ ListenOpt = Annotated[
 ZenohConfigOpt = Annotated[
     Path | None,
     typer.Option("--zenoh-config", help="Zenoh JSON5 config file, applied before our settings."),
+]
+SecurityOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--security",
+        help="Security TOML (role, CA, certificate, key; made by teleop-certs): TLS with mutual "
+        "authentication and access control on every link. Needed whenever an endpoint is not "
+        "loopback (docs/security.md).",
+    ),
+]
+InsecureOpt = Annotated[
+    bool,
+    typer.Option(
+        "--insecure",
+        help="Allow non-loopback endpoints without --security (trusted networks only; anyone "
+        "who reaches them can steer the robot). Logs a warning.",
+    ),
 ]
 SessionOpt = Annotated[
     str | None,
@@ -113,6 +135,8 @@ def zenoh_overrides(
     zenoh_config: Path | None = None,
     session: str | None = None,
     *,
+    security: Path | None = None,
+    insecure: bool = False,
     zenoh_prefix: str = "zenoh",
     session_key: str = "session",
 ) -> dict[str, Any]:
@@ -120,7 +144,8 @@ def zenoh_overrides(
     options actually given appear. ``zenoh_prefix`` is where the daemon's config keeps its
     :class:`~shared.config.ZenohConfig` (``""`` when the model *is* a ZenohConfig). Every
     ``--connect`` host must resolve (:func:`check_hosts_resolve`), else a ConfigError naming
-    the option and the endpoint: zenoh would start and retry it silently forever."""
+    the option and the endpoint: zenoh would start and retry it silently forever.
+    ``security`` is the path of a security TOML (the config model reads it)."""
     base = f"{zenoh_prefix}." if zenoh_prefix else ""
     out: dict[str, Any] = {}
     if mode is not None:
@@ -132,6 +157,10 @@ def zenoh_overrides(
         out[f"{base}listen"] = list(listen)
     if zenoh_config is not None:
         out[f"{base}config_file"] = str(zenoh_config)
+    if security is not None:
+        out[f"{base}security"] = str(security)
+    if insecure:
+        out[f"{base}insecure"] = True
     if session is not None:
         out[session_key] = session
     return out

@@ -9,12 +9,14 @@ whose message names the field (dotted path) and quotes the bad value, e.g.::
 
 from __future__ import annotations
 
+import ipaddress
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from shared.errors import ConfigError
 from shared.files import decode_utf8, describe_os_error
@@ -39,6 +41,113 @@ def _endpoint_ok(endpoint: str) -> bool:
     return bool(colon and host and port.isdigit() and 0 < int(port) < 65536)
 
 
+Role = Literal["operator", "remote", "viewer", "router"]
+ROLES: tuple[Role, ...] = ("operator", "remote", "viewer", "router")
+SECURE_PROTOCOLS = ("tls", "quic")
+
+
+class Identities(Frozen):
+    """The certificate common names (CN) of each role: the access-control subjects.
+
+    ``teleop-certs make`` names each certificate after its role, so the defaults match it; a
+    deployment with two operator stations lists both, e.g. ``operator = ["op-a", "op-b"]``.
+    """
+
+    operator: tuple[str, ...] = ("operator",)
+    remote: tuple[str, ...] = ("remote",)
+    viewer: tuple[str, ...] = ("viewer",)
+    router: tuple[str, ...] = ("router",)
+
+    @model_validator(mode="after")
+    def _disjoint(self) -> Identities:
+        seen: dict[str, str] = {}
+        for role in ROLES:
+            names = getattr(self, role)
+            if not names:
+                raise ValueError(f"identities.{role} = (): every role needs at least one name")
+            for name in names:
+                if not name or name != name.strip():
+                    raise ValueError(f"identities.{role}: bad common name {name!r}")
+                if name in seen and seen[name] != role:
+                    raise ValueError(
+                        f"identities: {name!r} is both a {seen[name]} and a {role} identity"
+                    )
+                seen[name] = role
+        return self
+
+
+class SecurityConfig(Frozen):
+    """TLS with mutual authentication, optional user/password, and access control.
+
+    ``role`` is who this process is; its certificate (``certificate``/``private_key``, signed
+    by ``ca_certificate``) must carry a common name listed for that role in ``identities``.
+    Every session with a SecurityConfig enforces the same role policy on its neighbours
+    (``access_control``; :mod:`shared.security` has the rules). ``username`` with
+    ``password_file`` adds Zenoh's user/password authentication towards a listener that
+    holds a ``users_file`` (Zenoh's ``dictionary_file``: one ``user:password`` a line).
+    """
+
+    role: Role
+    ca_certificate: Path
+    certificate: Path
+    private_key: Path
+    identities: Identities = Identities()
+    session: str | None = Field(
+        default=None, description="limit the access rules to teleop/<session>/ (None: any)"
+    )
+    access_control: bool = True
+    verify_name_on_connect: bool = Field(
+        default=True, description="the listener's certificate must name the host connected to"
+    )
+    username: str | None = None
+    password_file: Path | None = None
+    users_file: Path | None = None
+
+    @field_validator("session")
+    @classmethod
+    def _check_session(cls, value: str | None) -> str | None:
+        if value is not None and not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", value):
+            raise ValueError(
+                f"must be 1-64 characters of letters, digits, '-' or '_', got {value!r}"
+            )
+        return value
+
+    @model_validator(mode="after")
+    def _check_user(self) -> SecurityConfig:
+        if (self.username is None) != (self.password_file is None):
+            raise ValueError(
+                f"username and password_file go together, got username={self.username!r}, "
+                f"password_file={None if self.password_file is None else str(self.password_file)!r}"
+            )
+        return self
+
+
+def read_security_file(path: Path) -> dict[str, Any]:
+    """A security TOML file as a dict, its relative paths resolved against its folder."""
+    data = read_toml(path)
+    base = path.parent
+    for name in ("ca_certificate", "certificate", "private_key", "password_file", "users_file"):
+        value = data.get(name)
+        if isinstance(value, str) and not Path(value).is_absolute():
+            data[name] = str(base / value)
+    return data
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """Whether a zenoh endpoint stays on this machine (127.0.0.0/8, ::1, localhost, unix
+    sockets). ``0.0.0.0`` and ``[::]`` listen on every interface: not loopback."""
+    proto, _, rest = endpoint.partition("/")
+    if proto == "unixsock-stream":
+        return True
+    host = rest.split("#", 1)[0].rpartition(":")[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class ZenohConfig(Frozen):
     """How a daemon joins the Zenoh network.
 
@@ -58,6 +167,35 @@ class ZenohConfig(Frozen):
     config_file: Path | None = Field(
         default=None, description="a zenoh JSON5 config file applied before these settings"
     )
+    security: SecurityConfig | None = Field(
+        default=None, description="TLS + mTLS + access control (a table, or a TOML file's path)"
+    )
+    insecure: bool = Field(
+        default=False, description="allow non-loopback endpoints without security (loudly)"
+    )
+
+    @field_validator("security", mode="before")
+    @classmethod
+    def _security_file(cls, value: Any) -> Any:
+        if isinstance(value, str | Path):
+            try:
+                return read_security_file(Path(value))
+            except ConfigError as err:
+                raise ValueError(str(err)) from None
+        return value
+
+    @model_validator(mode="after")
+    def _check_security(self) -> ZenohConfig:
+        if self.security is None:
+            return self
+        if self.insecure:
+            raise ValueError("insecure = True contradicts a security configuration")
+        for endpoint in (*self.connect, *self.listen):
+            if endpoint.partition("/")[0] not in SECURE_PROTOCOLS:
+                raise ValueError(
+                    f"with security every endpoint must be tls/ or quic/, got {endpoint!r}"
+                )
+        return self
 
     @field_validator("connect", "listen")
     @classmethod

@@ -6,7 +6,10 @@ else. Daemons then run in client (or peer) mode with ``--connect tcp/<router>:<p
 sessions share one router without crosstalk because every key lives under
 ``teleop/<session>/`` (:mod:`shared.keys`).
 
-    teleop-router --listen tcp/0.0.0.0:7447 --listen udp/0.0.0.0:7447
+    teleop-router --listen tls/0.0.0.0:7447 --security certs/router.toml
+
+A non-loopback ``--listen`` needs ``--security`` (TLS with mTLS, and the role access control
+enforced here on every client: docs/security.md) or an explicit ``--insecure``.
 
 It runs until SIGINT/SIGTERM (or ``--duration-s``), then closes the session. ``--ready-file``
 is written once listening (for scripts and tests).
@@ -23,7 +26,7 @@ from typing import Annotated
 
 import typer
 
-from shared.cli import ListenOpt, ZenohConfigOpt, check_hosts_resolve
+from shared.cli import InsecureOpt, ListenOpt, SecurityOpt, ZenohConfigOpt, check_hosts_resolve
 from shared.config import ZenohConfig, validate
 from shared.errors import ConfigError, TeleopError
 from shared.zenoh_transport import ZenohTransport
@@ -33,9 +36,11 @@ def router_config(
     listen: list[str] | tuple[str, ...],
     connect: list[str] | tuple[str, ...] = (),
     config_file: Path | None = None,
+    security: Path | None = None,
+    insecure: bool = False,
 ) -> ZenohConfig:
     """The router's Zenoh settings (router mode, scouting off); every ``connect`` host must
-    resolve."""
+    resolve. ``security`` is a security TOML's path."""
     if not listen:
         raise ConfigError("listen = []: a router needs at least one --listen endpoint")
     check_hosts_resolve(connect, "--connect")
@@ -46,6 +51,8 @@ def router_config(
             "listen": tuple(listen),
             "connect": tuple(connect),
             "config_file": config_file,
+            "security": None if security is None else str(security),
+            "insecure": insecure,
         },
     )
 
@@ -79,11 +86,13 @@ def serve(
         list[str] | None, typer.Option("--connect", help="another router to join (repeatable)")
     ] = None,
     zenoh_config: ZenohConfigOpt = None,
+    security: SecurityOpt = None,
+    insecure: InsecureOpt = False,
     duration_s: Annotated[float | None, typer.Option(help="stop after this long")] = None,
     ready_file: Annotated[Path | None, typer.Option(help="written once listening")] = None,
 ) -> None:
     """Run a Zenoh router on the --listen endpoints until Ctrl-C / SIGTERM."""
-    cfg = router_config(listen or (), connect or (), zenoh_config)
+    cfg = router_config(listen or (), connect or (), zenoh_config, security, insecure)
     asyncio.run(run(cfg, duration_s, ready_file))
 
 

@@ -29,6 +29,13 @@ endpoints exist; with a TCP endpoint only they silently ride TCP (and share its 
 blocking). ``max_links = 1`` keeps a single link (the first one to connect).
 :meth:`ZenohTransport.links` lists the live links so a daemon can log which one it got.
 
+Security (:mod:`shared.security`): with ``cfg.security`` the entries also carry TLS with mutual
+authentication, optional user/password and the role access control. Whatever carries the
+session beyond loopback (a non-loopback endpoint, zenoh's default listen-on-every-interface,
+multicast scouting; read from the *final* config, JSON5 file included) needs it: without it
+the session does not open (:class:`~shared.errors.ConfigError`) unless ``cfg.insecure`` is
+set, and then a loud warning is logged. Loopback-only sessions are unchanged.
+
 Callbacks only hand off. Subscriber callbacks run *directly* on the zenoh RX thread
 (``Callback(indirect=False)``) by default: the sink must be a hand-off (``RingInbox``,
 ``FifoInbox``, ``loop.call_soon_threadsafe``). ``direct_callbacks=False`` selects zenoh's
@@ -44,6 +51,7 @@ because a handler does real work (serialising a snapshot). Never call zenoh from
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -53,7 +61,8 @@ from typing import Any, Self
 import zenoh
 
 from shared.config import ZenohConfig
-from shared.errors import TransportError
+from shared.errors import ConfigError, TransportError
+from shared.security import check_security, exposure, security_entries
 from shared.transport import (
     DataClass,
     Publisher,
@@ -63,6 +72,8 @@ from shared.transport import (
     Sink,
     Subscription,
 )
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,12 +121,15 @@ class LinkInfo:
         return self.src.split("/", 1)[0]
 
 
-def zenoh_config_entries(cfg: ZenohConfig) -> list[tuple[str, str]]:
+def zenoh_config_entries(cfg: ZenohConfig, password: str | None = None) -> list[tuple[str, str]]:
     """The ``(path, json5 value)`` pairs our config implies, in the order they are applied.
 
     Scouting: with any endpoint, gossip is off and multicast follows ``multicast_scouting``
     (``None`` means off); without endpoints zenoh's defaults stay (multicast on), unless
-    ``multicast_scouting`` says otherwise.
+    ``multicast_scouting`` says otherwise. A peer that only connects listens nowhere (zenoh's
+    default would listen on every interface). ``cfg.security`` adds
+    :func:`shared.security.security_entries` (``password``: the content of its
+    ``password_file``).
     """
     has_endpoints = bool(cfg.connect or cfg.listen)
     entries: list[tuple[str, str]] = [
@@ -126,6 +140,9 @@ def zenoh_config_entries(cfg: ZenohConfig) -> list[tuple[str, str]]:
         entries.append(("connect/endpoints", json.dumps(list(cfg.connect))))
     if cfg.listen:
         entries.append(("listen/endpoints", json.dumps(list(cfg.listen))))
+    elif cfg.connect and cfg.mode == "peer":
+        # zenoh's default would also listen on every interface (tcp/[::]:0), unseen
+        entries.append(("listen/endpoints", "[]"))
     multicast = cfg.multicast_scouting
     if multicast is None and has_endpoints:
         multicast = False
@@ -133,11 +150,43 @@ def zenoh_config_entries(cfg: ZenohConfig) -> list[tuple[str, str]]:
         entries.append(("scouting/multicast/enabled", json.dumps(multicast)))
     if has_endpoints:
         entries.append(("scouting/gossip/enabled", "false"))
+    if cfg.security is not None:
+        entries += security_entries(cfg.security, password)
     return entries
 
 
+def check_exposure(cfg: ZenohConfig, zcfg: zenoh.Config) -> list[str]:
+    """Refuse a session that leaves this machine without security (unless ``cfg.insecure``,
+    which logs a loud warning); return what leaves it."""
+
+    def get(path: str) -> Any:
+        return json.loads(zcfg.get_json(path))
+
+    exposed = exposure(
+        cfg.mode,
+        get("listen/endpoints"),
+        get("connect/endpoints"),
+        get("scouting/multicast/enabled"),
+    )
+    if not exposed or cfg.security is not None:
+        return exposed
+    if not cfg.insecure:
+        raise ConfigError(
+            f"zenoh: {', '.join(exposed)} is not loopback and the session has no security: "
+            "anyone on that network could steer the robot. Give --security FILE (TLS + mTLS + "
+            "access control, see docs/security.md) or, on a trusted network only, --insecure"
+        )
+    log.warning(
+        "INSECURE: %s without TLS, authentication or access control; anyone who can reach "
+        "it can read every stream and steer the robot (see docs/security.md)",
+        ", ".join(exposed),
+    )
+    return exposed
+
+
 def build_zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
-    """A ``zenoh.Config``: the JSON5 file first (if any), then our settings on top."""
+    """A ``zenoh.Config``: the JSON5 file first (if any), then our settings on top; then
+    :func:`check_exposure`."""
     if cfg.config_file is not None:
         try:
             text = cfg.config_file.read_text()
@@ -153,11 +202,14 @@ def build_zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
             ) from None
     else:
         zcfg = zenoh.Config()
-    for path, value in zenoh_config_entries(cfg):
+    password = None if cfg.security is None else check_security(cfg.security)
+    for path, value in zenoh_config_entries(cfg, password):
         try:
             zcfg.insert_json5(path, value)
         except zenoh.ZError as err:
-            raise TransportError(f"zenoh setting {path} = {value} rejected: {err}") from None
+            shown = "<hidden>" if path.endswith("password") else value
+            raise TransportError(f"zenoh setting {path} = {shown} rejected: {err}") from None
+    check_exposure(cfg, zcfg)
     return zcfg
 
 

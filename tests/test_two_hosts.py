@@ -37,7 +37,7 @@ from shared.zenoh_transport import ZenohTransport
 role, session, mode, endpoint, seconds = sys.argv[1:6]
 keys = Keys(session)
 side = {"listen": [endpoint]} if role == "remote" and mode == "peer" else {"connect": [endpoint]}
-cfg = ZenohConfig(mode=mode, **side)
+cfg = ZenohConfig(mode=mode, insecure=True, **side)  # plain TCP on purpose: no certs here
 inbox = FifoInbox()
 with ZenohTransport(cfg) as t:
     t.subscribe(keys.everything if role != "spy" else "teleop/**", inbox)
@@ -143,7 +143,9 @@ def _result(proc: subprocess.Popen[str], timeout_s: float = 60) -> dict[str, obj
 
 
 def _router(host: Host, endpoint: str, ready: Path) -> subprocess.Popen[str]:
-    proc = _start(host, [str(ROUTER), "--listen", endpoint, "--ready-file", str(ready)])
+    proc = _start(
+        host, [str(ROUTER), "--listen", endpoint, "--insecure", "--ready-file", str(ready)]
+    )
     deadline = time.monotonic() + 20
     while not ready.exists():
         if proc.poll() is not None or time.monotonic() > deadline:

@@ -33,7 +33,7 @@ def test_endpoints_switch_scouting_off_and_set_max_links() -> None:
     assert entries["scouting/gossip/enabled"] == "false"
     assert entries["transport/unicast/max_links"] == "3"
     assert json.loads(entries["connect/endpoints"]) == list(cfg.connect)
-    assert "listen/endpoints" not in entries
+    assert entries["listen/endpoints"] == "[]"  # not zenoh's default tcp/[::]:0
 
 
 def test_no_endpoints_keeps_zenoh_scouting_defaults() -> None:
@@ -244,7 +244,10 @@ def test_port_in_use_is_transport_error() -> None:
 @pytest.mark.integration
 def test_unresolvable_listen_endpoint_is_transport_error() -> None:
     with pytest.raises(TransportError, match="cannot open zenoh session"):
-        ZenohTransport(ZenohConfig(listen=(f"tcp/no-such-host.invalid:{free_tcp_port()}",)))
+        # insecure: a host name is not loopback, so the security check would come first
+        ZenohTransport(
+            ZenohConfig(listen=(f"tcp/no-such-host.invalid:{free_tcp_port()}",), insecure=True)
+        )
 
 
 @pytest.mark.integration
