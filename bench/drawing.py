@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import itertools
+import math
 import os
 import time
 from collections.abc import Mapping, Sequence
@@ -35,6 +36,7 @@ import typer
 
 from bench.results import make_result, print_metrics, write_json
 from bench.scoring import score_drawing
+from bench.smoothness import path_smoothness
 from bench.targets import finite
 from shared.errors import ConfigError
 
@@ -44,8 +46,8 @@ class BoardMotion:
     """How the real board moves (overrides of the scene's motion law)."""
 
     amplitude_m: float = 0.05
-    speed_m_s: float = 0.05
-    profile: str = "triangle"
+    speed_m_s: float = 0.05  # peak (triangle, sine) or RMS (random-walk) lead-screw speed
+    profile: str = "triangle"  # triangle | sine | random-walk (remote_daemon.board_walk)
     tilt_deg: float = 5.0
     tilt_period_s: float = 10.0
     motion_file: str | None = None
@@ -69,14 +71,36 @@ class Condition:
     side_m: float = 0.10
     drawing_speed_m_s: float = 0.05
     duration_s: float | None = None
+    prediction: str = "none"  # the twin's forward prediction (operator updater.prediction)
+    observer_position_noise_m: float = 0.0
+    observer_orientation_noise_deg: float = 0.0
 
     def label(self) -> str:
         alg = "on" if self.algorithm else "off"
         loss = f"_loss{self.loss_pct:g}{self.loss_model[0]}" if self.loss_pct else ""
-        return (
-            f"d{self.network_delay_ms:g}_m{self.measurement_delay_ms:g}_alg{alg}{loss}"
-            f"_{self.profile}"
+        pred = f"_pred-{self.prediction}" if self.prediction != "none" else ""
+        noise = (
+            "_noise"
+            if self.observer_position_noise_m or self.observer_orientation_noise_deg
+            else ""
         )
+        return (
+            f"d{self.network_delay_ms:g}_m{self.measurement_delay_ms:g}_alg{alg}{pred}{loss}"
+            f"{noise}_{self.profile}"
+        )
+
+    @property
+    def baseline(self) -> str:
+        """Which row of the three per condition: the algorithm, or a no-algorithm baseline."""
+        if self.algorithm:
+            return "algorithm"
+        return "no prediction" if self.prediction == "none" else f"{self.prediction} prediction"
+
+
+# a motion-capture-like observer (spec 07, issue 13): σ = 0.3 mm per axis, 0.1° per axis
+NOISE_POSITION_M = 0.0003
+NOISE_ORIENTATION_DEG = 0.1
+PREDICTIONS = ("none", "constant-velocity", "motion-law")
 
 
 def _link_profile(cond: Condition) -> Any:
@@ -124,8 +148,18 @@ def run_sim(cond: Condition) -> dict[str, Any]:
         real = sim.real_ink()
         virtual = sim.virtual_ink()
         extra = sim.summary()
+        extra.update(
+            {k: round(v, 4) for k, v in path_smoothness(*sim.commands()).items() if np.isfinite(v)}
+        )
     pattern = pattern_polyline(cond)
-    score = score_drawing(real["xy"], virtual["xy"], pattern, real["force_n"])
+    score = score_drawing(
+        real["xy"],
+        virtual["xy"],
+        pattern,
+        real["force_n"],
+        real_seq=real["seq"],
+        virtual_seq=virtual["seq"],
+    )
     row = _row(cond, "sim", score.as_dict())
     row.update({"wall_s": round(time.monotonic() - started, 2), **extra})
     row["_real_xy"] = real["xy"].tolist()
@@ -145,6 +179,11 @@ def _row(cond: Condition, mode: str, score: dict[str, float]) -> dict[str, Any]:
         "profile": cond.profile,
         "both_directions": cond.both_directions,
         "board_speed_m_s": cond.board.speed_m_s,
+        "board_profile": cond.board.profile if cond.board.motion_file is None else "file",
+        "prediction": cond.prediction,
+        "baseline": cond.baseline,
+        "observer_noise_mm": cond.observer_position_noise_m * 1e3,
+        "observer_noise_deg": cond.observer_orientation_noise_deg,
         "seed": cond.seed,
         **{k: round(v, 4) if np.isfinite(v) else None for k, v in score.items()},
     }
@@ -182,6 +221,54 @@ def conditions(
         out.append(
             replace(base, network_delay_ms=d, measurement_delay_ms=m, algorithm=a, loss_pct=loss)
         )
+    return out
+
+
+def with_baselines(conds: Sequence[Condition], predictions: Sequence[str]) -> list[Condition]:
+    """Each algorithm-off condition once per twin prediction (the no-algorithm baselines:
+    ``motion-law`` is the strongest a user has without the algorithm, ``none`` the plain one);
+    algorithm-on conditions unchanged."""
+    out: list[Condition] = []
+    for c in conds:
+        if c.algorithm:
+            out.append(c)
+        else:
+            out += [replace(c, prediction=p) for p in predictions]
+    return out
+
+
+def with_noise(conds: Sequence[Condition], levels: Sequence[bool]) -> list[Condition]:
+    """Each condition once per observer-noise level (off: noise-free; on: σ =
+    :data:`NOISE_POSITION_M` / :data:`NOISE_ORIENTATION_DEG` per axis)."""
+    return [
+        replace(
+            c,
+            observer_position_noise_m=NOISE_POSITION_M if on else 0.0,
+            observer_orientation_noise_deg=NOISE_ORIENTATION_DEG if on else 0.0,
+        )
+        for c in conds
+        for on in levels
+    ]
+
+
+def _predictions(text: str) -> list[str]:
+    out = [x.strip() for x in text.split(",") if x.strip()]
+    for x in out:
+        if x not in PREDICTIONS:
+            raise ConfigError(f"--prediction takes {', '.join(PREDICTIONS)}; got {x!r}")
+    return out
+
+
+def _noise_levels(text: str) -> list[bool]:
+    out = []
+    for x in text.split(","):
+        x = x.strip().lower()
+        if x in {"on", "1", "yes", "true"}:
+            out.append(True)
+        elif x in {"off", "0", "no", "false"}:
+            out.append(False)
+        elif x:
+            raise ConfigError(f"--observer-noise takes off,on; got {x!r}")
     return out
 
 
@@ -253,37 +340,145 @@ def plot_drawings(
     return made
 
 
+def _err(row: Mapping[str, Any] | None) -> float | None:
+    """The row's drawing error: the paired one (spec 07) where measured, else the
+    nearest-neighbour one (rows from before the pairing, live rows without sequence numbers)."""
+    if row is None:
+        return None
+    v = finite(row.get("paired_mean_error_mm"))
+    return v if v is not None else finite(row.get("mean_error_mm"))
+
+
+def _err_name(row: Mapping[str, Any]) -> str:
+    return "paired" if finite(row.get("paired_mean_error_mm")) is not None else "nearest-neighbour"
+
+
+def _noise_label(row: Mapping[str, Any]) -> str:
+    mm, deg = row.get("observer_noise_mm") or 0, row.get("observer_noise_deg") or 0
+    return f"observer noise {mm:g} mm / {deg:g}°" if mm or deg else "no observer noise"
+
+
+def baseline_cells(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Per (board profile, observer noise, network delay) of the simulated sweep without loss
+    or measurement delay: the algorithm's row, each baseline's row, the best baseline (the
+    smallest error) and its error over the algorithm's."""
+    groups: dict[tuple[str, float, float, float], dict[str, Mapping[str, Any]]] = {}
+    for r in rows:
+        if r.get("mode") != "sim" or r.get("loss_pct") or r.get("measurement_delay_ms"):
+            continue
+        key = (
+            str(r.get("board_profile", "triangle")),
+            float(r.get("observer_noise_mm") or 0.0),
+            float(r.get("observer_noise_deg") or 0.0),
+            float(r["network_delay_ms"]),
+        )
+        name = r.get("baseline") or ("algorithm" if r["algorithm"] else "no prediction")
+        groups.setdefault(key, {})[name] = r
+    out = []
+    for (board, mm, deg, delay), by in sorted(groups.items()):
+        alg = by.get("algorithm")
+        bases = {k: v for k, v in by.items() if k != "algorithm" and _err(v) is not None}
+        best = min(bases, key=lambda k: _err(bases[k]) or math.inf, default=None)
+        a, b = _err(alg), _err(bases[best]) if best else None
+        out.append(
+            {
+                "board_profile": board,
+                "observer_noise_mm": mm,
+                "observer_noise_deg": deg,
+                "network_delay_ms": delay,
+                "algorithm": alg,
+                "baselines": by,
+                "best": best,
+                "ratio": None if a is None or b is None or a <= 0 else b / a,
+            }
+        )
+    return out
+
+
 def check_targets(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The issue's must-show targets, printed as met / MISSED."""
+    """The issue's must-show targets, printed as met / MISSED, on the paired error (spec 07)
+    where the rows have it: with the algorithm ≤ 1 mm and ≥ 95 % coverage at every delay
+    (published board motion); beside it the best baseline and the ratio, whatever it is; on
+    the irregular (random-walk) board at 100 ms, the best baseline ≥ 3 × the algorithm."""
     lines = []
-    sim = [
-        r
-        for r in rows
-        if r["mode"] == "sim" and not r["loss_pct"] and r["measurement_delay_ms"] == 0
-    ]
-    on = {r["network_delay_ms"]: r for r in sim if r["algorithm"]}
-    off = {r["network_delay_ms"]: r for r in sim if not r["algorithm"]}
-    for d, r in sorted(on.items()):
-        ok = (r["mean_error_mm"] or 1e9) <= 1.0 and (r["coverage_2mm_pct"] or 0) >= 95.0
-        lines.append(
-            f"with algorithm at {d:g} ms: mean {r['mean_error_mm']} mm (≤ 1), coverage "
-            f"{r['coverage_2mm_pct']} % (≥ 95) → {'met' if ok else 'MISSED'}"
+    for cell in baseline_cells(rows):
+        r, d = cell["algorithm"], cell["network_delay_ms"]
+        where = f"{cell['board_profile']} board, {_noise_label(cell)}, {d:g} ms"
+        best, ratio = cell["best"], cell["ratio"]
+        beside = (
+            f"; best baseline ({best}) {_err(cell['baselines'][best]):.3f} mm, {ratio:.1f}× the "
+            "algorithm's"
+            if best is not None and ratio is not None
+            else ""
         )
-    if 100.0 in on and 100.0 in off:
-        ratio = (off[100.0]["mean_error_mm"] or 0) / max(on[100.0]["mean_error_mm"] or 1e-9, 1e-9)
+        if r is None:
+            continue
+        e, cov = _err(r), finite(r.get("coverage_2mm_pct"))
+        if cell["board_profile"] == "random-walk":
+            if d == 100.0 and ratio is not None:
+                lines.append(
+                    f"{where}: algorithm {e:.3f} mm{beside} (≥ 3) → "
+                    f"{'met' if ratio >= 3 else 'MISSED'}"
+                )
+            continue
+        ok = e is not None and e <= 1.0 and cov is not None and cov >= 95.0
         lines.append(
-            f"without/with at 100 ms: {ratio:.1f}× (≥ 5) → {'met' if ratio >= 5 else 'MISSED'}"
+            f"{where}: with algorithm {_err_name(r)} mean "
+            f"{'–' if e is None else f'{e:.3f}'} mm (≤ 1), coverage {cov} % (≥ 95) → "
+            f"{'met' if ok else 'MISSED'}{beside}"
         )
+    cells = {
+        (c["board_profile"], c["observer_noise_mm"], c["network_delay_ms"]): c["algorithm"]
+        for c in baseline_cells(rows)
+    }
     lossy = [r for r in rows if r["algorithm"] and r["loss_pct"] >= 50 and r["mode"] == "sim"]
     for r in lossy:
-        base = on.get(r["network_delay_ms"])
-        if base and base["mean_error_mm"]:
-            ratio = (r["mean_error_mm"] or 1e9) / base["mean_error_mm"]
+        key = (
+            str(r.get("board_profile", "triangle")),
+            float(r.get("observer_noise_mm") or 0.0),
+            float(r["network_delay_ms"]),
+        )
+        e, e0 = _err(r), _err(cells.get(key))
+        if e is not None and e0:
+            ratio = e / e0
             lines.append(
-                f"{r['loss_pct']:g} % {r['loss_model']} loss at {r['network_delay_ms']:g} ms: "
-                f"{ratio:.2f}× the no-loss error (≤ 1.5) → {'met' if ratio <= 1.5 else 'MISSED'}"
+                f"{r['loss_pct']:g} % {r['loss_model']} loss at {r['network_delay_ms']:g} ms "
+                f"({_noise_label(r)}): {ratio:.2f}× the no-loss error (≤ 1.5) → "
+                f"{'met' if ratio <= 1.5 else 'MISSED'}"
             )
     return lines
+
+
+def smoothness_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """E4: the robot command's smoothness per simulated condition (max / p99 jerk, max step),
+    the algorithm beside the baselines and across loss — a Markdown table."""
+    sim = [r for r in rows if r.get("mode") == "sim" and finite(r.get("cmd_jerk_max_m_s3"))]
+    if not sim:
+        return []
+    out = [
+        "| board | observer noise (mm) | delay (ms) | loss (%) | loss model | row | "
+        "jerk max (m/s³) | jerk p99 (m/s³) | step max (mm) | paired error (mm) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    key = lambda r: (  # noqa: E731
+        str(r.get("board_profile")),
+        r.get("observer_noise_mm") or 0,
+        r.get("measurement_delay_ms") or 0,
+        r["network_delay_ms"],
+        r.get("loss_pct") or 0,
+        str(r.get("loss_model")),
+        str(r.get("baseline")),
+    )
+    for r in sorted(sim, key=key):
+        e = _err(r)
+        out.append(
+            f"| {r.get('board_profile')} | {r.get('observer_noise_mm') or 0:g} | "
+            f"{r['network_delay_ms']:g} | {r.get('loss_pct') or 0:g} | "
+            f"{r.get('loss_model') if r.get('loss_pct') else '–'} | {r.get('baseline')} | "
+            f"{r['cmd_jerk_max_m_s3']:.0f} | {r.get('cmd_jerk_p99_m_s3', 0):.0f} | "
+            f"{r.get('cmd_step_max_mm', 0):.3f} | {'–' if e is None else f'{e:.3f}'} |"
+        )
+    return out
 
 
 AGREEMENT_MM = 0.3  # with the algorithm, live and simulated mean errors agree within this
@@ -372,7 +567,11 @@ def register(app: typer.Typer) -> None:
         drawing_speed_m_s: float = typer.Option(0.05, help="operator drawing speed (m/s)"),
         board_amplitude_m: float = typer.Option(0.05, help="lead-screw amplitude of the board (m)"),
         board_speed_m_s: float = typer.Option(0.05, help="lead-screw speed of the board (m/s)"),
-        board_profile: str = typer.Option("triangle", help="lead-screw profile: triangle|sine"),
+        board_profile: str = typer.Option(
+            "triangle",
+            help="lead-screw profile: triangle|sine|random-walk (random-walk: an irregular, "
+            "seeded walk no motion law predicts; --board-speed-m-s is then its RMS speed)",
+        ),
         tilt_deg: float = typer.Option(5.0, help="tilt amplitude of the board (degrees)"),
         tilt_period_s: float = typer.Option(10.0, help="tilt period (s)"),
         motion_file: Path | None = typer.Option(
@@ -397,6 +596,21 @@ def register(app: typer.Typer) -> None:
             False, "--one-way", help="delay only operator → remote (the published set-up)"
         ),
         seed: int = typer.Option(1, help="seed of the link model and observer noise"),
+        prediction: str = typer.Option(
+            "motion-law,none",
+            help="the algorithm-off baselines: the twin's forward prediction for each "
+            "(none, constant-velocity, motion-law); one row per prediction",
+        ),
+        observer_noise: str = typer.Option(
+            "off,on",
+            help="observer noise levels, off,on (on: σ = 0.3 mm and 0.1° per axis, "
+            "motion-capture-like); one row per level",
+        ),
+        irregular_delay_ms: str = typer.Option(
+            "100",
+            help="network delays (ms) at which the conditions are also run on a random-walk "
+            "board (algorithm and baselines, observer noise on); empty: none",
+        ),
         live: bool = typer.Option(
             False,
             "--live",
@@ -459,20 +673,40 @@ def register(app: typer.Typer) -> None:
         )
         if with_sim and not live:
             raise ConfigError("--with-sim adds the simulated rows to a --live run; use --live")
+        preds, noise_levels = _predictions(prediction), _noise_levels(observer_noise)
+        irregular = _floats(irregular_delay_ms)
+        if board_profile not in {"triangle", "sine", "random-walk"}:
+            raise ConfigError(
+                f"--board-profile takes triangle, sine or random-walk, got {board_profile!r}"
+            )
         if quick and live:  # a live condition takes ~30 s: 4 of them, drawn twice as fast
             delays, meas, losses = [0.0, 100.0], [0.0], [0.0]
-        elif quick:  # fewer conditions, drawn twice as fast
-            delays, meas, losses = [0.0, 100.0, 200.0], [0.0], [0.0]
+        elif quick:  # fewer conditions, drawn twice as fast, observer noise on
+            delays, meas, losses, noise_levels = [0.0, 100.0], [0.0], [0.0], [True]
+        if live:  # the live harness runs the shipped daemons' defaults: no baselines/noise
+            preds, noise_levels, irregular = ["none"], [False], []
         if quick:
             base = replace(
                 base, drawing_speed_m_s=max(drawing_speed_m_s, 0.1), side_m=min(side_m, 0.06)
             )
-        conds = conditions(delays, meas, algs, [0.0], base)
+        conds = with_noise(
+            with_baselines(conditions(delays, meas, algs, [0.0], base), preds), noise_levels
+        )
         lossy = [x for x in (losses if not quick or live else [50.0]) if x > 0]
-        for m in models:
-            conds += conditions([loss_delay_ms], [0.0], [True], lossy, replace(base, loss_model=m))
+        for m in models:  # E4: the algorithm and the strongest baseline under loss
+            lossy_conds = conditions(
+                [loss_delay_ms], [0.0], algs, lossy, replace(base, loss_model=m)
+            )
+            conds += with_noise(with_baselines(lossy_conds, preds[:1]), noise_levels[-1:])
         if quick and not live:
-            conds.append(replace(base, network_delay_ms=loss_delay_ms))
+            conds += with_noise(
+                with_baselines(conditions([loss_delay_ms], [0.0], algs, [0.0], base), preds[:1]),
+                [True],
+            )
+        walk = replace(base, board=replace(board, profile="random-walk"))
+        conds += with_noise(
+            with_baselines(conditions(irregular, [0.0], algs, [0.0], walk), preds), [True]
+        )
         conds = list(dict.fromkeys(conds))
         if live_tcp_loss not in {"retransmit", "none"}:
             raise ConfigError(f"--live-tcp-loss must be retransmit or none, got {live_tcp_loss!r}")
@@ -494,9 +728,13 @@ def register(app: typer.Typer) -> None:
                     rows.append(_failed_live_row(c, err))
         for r in rows:
             typer.echo(
-                f"{r['mode']} delay {r['network_delay_ms']:>5g} ms meas {r['measurement_delay_ms']:>3g} ms "
-                f"alg {'on ' if r['algorithm'] else 'off'} loss {r['loss_pct']:>3g}% → mean "
-                f"{r['mean_error_mm']} mm max {r['max_error_mm']} mm cover {r['coverage_2mm_pct']} % "
+                f"{r['mode']} {r.get('board_profile', '')} delay {r['network_delay_ms']:>5g} ms "
+                f"meas {r['measurement_delay_ms']:>3g} ms noise {r.get('observer_noise_mm', 0):g} mm "
+                f"{r.get('baseline', '')} loss {r['loss_pct']:>3g}% → paired "
+                f"{r.get('paired_mean_error_mm')} mm (along {r.get('along_bias_mm')}, across "
+                f"{r.get('across_mean_abs_mm')}) nn mean {r['mean_error_mm']} mm max "
+                f"{r['max_error_mm']} mm cover {r['coverage_2mm_pct']} % jerk "
+                f"{r.get('cmd_jerk_max_m_s3')}/{r.get('cmd_jerk_p99_m_s3')} m/s³ "
                 f"force {r['force_mean_n']}/{r['force_peak_n']} N ({r.get('wall_s')} s)"
                 + (
                     f" udp dropped {r.get('udp_drop_pct')} % tcp retx {r.get('tcp_retx')}"
@@ -527,6 +765,27 @@ def register(app: typer.Typer) -> None:
                 (r["mean_error_mm"] or np.nan for r in off), default=np.nan
             ),
         }
+        cells = baseline_cells(public)
+        published = [c for c in cells if c["board_profile"] != "random-walk" and c["algorithm"]]
+        metrics["max_paired_error_mm_algorithm_on"] = max(
+            (_err(c["algorithm"]) or np.nan for c in published), default=np.nan
+        )
+        metrics["min_best_baseline_ratio"] = min(
+            (c["ratio"] for c in published if c["ratio"] is not None), default=np.nan
+        )
+        walk_ratios = [
+            c["ratio"]
+            for c in cells
+            if c["board_profile"] == "random-walk"
+            and c["network_delay_ms"] == 100.0
+            and c["ratio"] is not None
+        ]
+        metrics["random_walk_100ms_best_baseline_ratio"] = min(walk_ratios, default=np.nan)
+        for alg in (True, False):
+            jerks = [r.get("cmd_jerk_p99_m_s3") for r in public if r["algorithm"] is alg]
+            metrics[f"max_cmd_jerk_p99_m_s3_algorithm_{'on' if alg else 'off'}"] = max(
+                (j for j in jerks if j is not None), default=np.nan
+            )
         if live:
             live_on = [r for r in _nominal(public, "live") if r["algorithm"]]
             metrics["live_conditions_failed"] = float(failed)
@@ -553,6 +812,10 @@ def register(app: typer.Typer) -> None:
                 "profile": profile,
                 "one_way": one_way,
                 "seed": seed,
+                "prediction": preds,
+                "observer_noise": noise_levels,
+                "observer_noise_sigma": [NOISE_POSITION_M, NOISE_ORIENTATION_DEG],
+                "irregular_delay_ms": irregular,
                 "live": live,
                 "with_sim": with_sim,
                 "live_warmup_s": live_warmup_s if live else None,

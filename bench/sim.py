@@ -14,7 +14,12 @@ on the two clocks agreeing. Nothing here reads a wall clock: a run is determinis
 
 from __future__ import annotations
 
+import hashlib
+import json
+import math
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, Self
 
@@ -25,6 +30,8 @@ from operator_daemon.config import OperatorConfig
 from operator_daemon.core import OperatorCore
 from operator_daemon.devices import DeviceConfig
 from operator_daemon.patterns import Pattern, PatternConfig
+from operator_daemon.updater import UpdaterConfig
+from remote_daemon.board_walk import RandomWalkConfig, write_motion_file
 from remote_daemon.config import RemoteConfig
 from remote_daemon.core import RemoteCore
 from remote_daemon.observer import ObserverConfig
@@ -36,6 +43,7 @@ from remote_daemon.scene import (
     TiltConfig,
     load_scene,
 )
+from shared.errors import ConfigError
 from shared.transport import MemoryNetwork
 from shared.viz import VizSink
 
@@ -51,6 +59,8 @@ def scene_with_board_motion(scene: SceneConfig, cond: Condition) -> SceneConfig:
     b = cond.board
     if b.motion_file is not None:
         motion = MotionConfig(file=b.motion_file)  # type: ignore[arg-type]
+    elif b.profile == "random-walk":
+        motion = MotionConfig(file=_random_walk_file(scene, cond))
     else:
         lateral = (
             LateralConfig(amplitude_m=b.amplitude_m, speed_m_s=b.speed_m_s, profile=b.profile)  # type: ignore[arg-type]
@@ -70,6 +80,28 @@ def scene_with_board_motion(scene: SceneConfig, cond: Condition) -> SceneConfig:
         for o in scene.objects
     )
     return scene.model_copy(update={"objects": objects})
+
+
+def _random_walk_file(scene: SceneConfig, cond: Condition) -> Path:
+    """The condition's random-walk board motion as a motion file (cached by its parameters:
+    the same seed, the same file)."""
+    board = next((o for o in scene.objects if o.board), None)
+    if board is None:
+        raise ConfigError("random-walk board motion: the scene has no board")
+    b = cond.board
+    cfg = RandomWalkConfig(
+        amplitude_m=b.amplitude_m,
+        speed_m_s=b.speed_m_s,
+        tilt_amplitude_deg=b.tilt_deg,
+        seed=cond.seed,
+    )
+    key = hashlib.sha256(
+        json.dumps([cfg.model_dump(), board.position_m, board.orientation_xyzw]).encode()
+    ).hexdigest()[:16]
+    path = Path(tempfile.gettempdir()) / f"teleop-board-walk-{key}.csv"
+    if not path.exists():
+        write_motion_file(path, cfg, board.position_m, board.orientation_xyzw)
+    return path
 
 
 @dataclass
@@ -97,6 +129,21 @@ class SimSession:
             self.operator_config, self.network.node("operator"), viz=self.operator_viz
         )
         self.now_ns = 0
+        # every command the remote sends its robot (E4: path smoothness), recorded at the
+        # robot driver's door so the core is unchanged
+        self.command_ns: list[int] = []
+        self.command_m: list[tuple[float, float, float]] = []
+        robot = self.remote.robot
+        send = robot.command
+
+        def command(position_m: Any, orientation_xyzw: Any, now_ns: int) -> None:
+            self.command_ns.append(int(now_ns))
+            self.command_m.append(
+                (float(position_m[0]), float(position_m[1]), float(position_m[2]))
+            )
+            send(position_m, orientation_xyzw, now_ns)
+
+        setattr(robot, "command", command)  # noqa: B010 (an instance attribute, on purpose)
 
     @classmethod
     def for_drawing(
@@ -111,20 +158,27 @@ class SimSession:
         pattern_cfg = PatternConfig(side_m=cond.side_m, drawing_speed_m_s=cond.drawing_speed_m_s)
         if cond.path_csv is not None:
             device = DeviceConfig(kind="csv", csv_path=cond.path_csv, csv_frame="board")  # type: ignore[arg-type]
-            from pathlib import Path
-
             from operator_daemon.patterns import CsvPath
 
             script_s = CsvPath.load(Path(cond.path_csv)).duration_s
         else:
             device = DeviceConfig(kind="scripted", pattern=pattern_cfg)
             script_s = Pattern.from_config(pattern_cfg).duration_s
-        op_cfg = OperatorConfig(session="sim", device=device)
+        op_cfg = OperatorConfig(
+            session="sim",
+            device=device,
+            updater=UpdaterConfig(prediction=cond.prediction),  # type: ignore[arg-type]
+        )
         remote_cfg = RemoteConfig(
             session="sim",
             epoch=cond.seed,
             mismatch=RemoteConfig().mismatch.model_copy(update={"enabled": cond.algorithm}),
-            observer=ObserverConfig(measurement_delay_ms=cond.measurement_delay_ms, seed=cond.seed),
+            observer=ObserverConfig(
+                measurement_delay_ms=cond.measurement_delay_ms,
+                position_noise_m=cond.observer_position_noise_m,
+                orientation_noise_rad=math.radians(cond.observer_orientation_noise_deg),
+                seed=cond.seed,
+            ),
         )
         scene = scene_with_board_motion(load_scene(DEFAULT_SCENE), cond)
         # start-up (snapshot over the link), the script, then one network delay and a margin
@@ -154,7 +208,11 @@ class SimSession:
 
     def real_ink(self) -> dict[str, np.ndarray]:
         ink = self.remote.ink
-        return {"xy": ink.xy(), "force_n": np.asarray(ink.force_n, dtype=float)}
+        return {
+            "xy": ink.xy(),
+            "force_n": np.asarray(ink.force_n, dtype=float),
+            "seq": ink.seq,
+        }
 
     def virtual_ink(self) -> dict[str, np.ndarray]:
         arr = self.operator.ink.arrays()
@@ -162,7 +220,14 @@ class SimSession:
         return {
             "xy": np.asarray(xy, dtype=float),
             "force_n": np.asarray(arr["force_n"], dtype=float),
+            "seq": np.asarray(arr["seq"], dtype=np.int64),
         }
+
+    def commands(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(t_ns, position_m)`` of every robot command so far."""
+        return np.asarray(self.command_ns, dtype=np.int64), np.asarray(
+            self.command_m, dtype=float
+        ).reshape(-1, 3)
 
     def summary(self) -> dict[str, Any]:
         """A few figures of the run beside the score (counts, not timings)."""
