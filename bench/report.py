@@ -120,8 +120,14 @@ COLUMNS: dict[str, list[str]] = {
         "network_delay_ms",
         "measurement_delay_ms",
         "algorithm",
+        "board_profile",
+        "baseline",
+        "observer_noise_mm",
         "loss_pct",
         "loss_model",
+        "paired_mean_error_mm",
+        "along_bias_mm",
+        "across_mean_abs_mm",
         "mean_error_mm",
         "max_error_mm",
         "coverage_2mm_pct",
@@ -130,6 +136,7 @@ COLUMNS: dict[str, list[str]] = {
         "pattern_error_mm",
         "force_mean_n",
         "force_peak_n",
+        "cmd_jerk_p99_m_s3",
     ],
 }
 
@@ -199,21 +206,27 @@ def _figures(suite: str, result: Mapping[str, Any], fig_dir: Path, stamp: str) -
     made: list[str] = []
     if suite == "drawing" and rows:
         fig, ax = plt.subplots(figsize=(7, 4))
-        groups: dict[tuple[Any, Any], list[Mapping[str, Any]]] = {}
+        groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
         for r in rows:
-            if r.get("loss_pct", 0) == 0 and r.get("mode", "sim") == "sim":
-                groups.setdefault((r["algorithm"], r["measurement_delay_ms"]), []).append(r)
-        for (alg, md), rs in sorted(groups.items(), key=lambda kv: (not kv[0][0], kv[0][1])):
+            if (
+                r.get("loss_pct", 0) == 0
+                and r.get("mode", "sim") == "sim"
+                and r.get("board_profile", "triangle") != "random-walk"
+            ):
+                name = r.get("baseline") or ("algorithm" if r["algorithm"] else "no prediction")
+                key = (name, r["measurement_delay_ms"], r.get("observer_noise_mm") or 0)
+                groups.setdefault(key, []).append(r)
+        for (name, md, noise), rs in sorted(groups.items(), key=lambda kv: str(kv[0])):
             rs = sorted(rs, key=lambda r: r["network_delay_ms"])
             ax.plot(
                 [r["network_delay_ms"] for r in rs],
-                [r["mean_error_mm"] for r in rs],
+                [r.get("paired_mean_error_mm", r["mean_error_mm"]) for r in rs],
                 marker="o",
-                linestyle="-" if alg else "--",
-                label=f"algorithm {'on' if alg else 'off'}, measurement delay {md} ms",
+                linestyle="-" if name == "algorithm" else "--",
+                label=f"{name}, measurement delay {md} ms, observer noise {noise:g} mm",
             )
         ax.set_xlabel("added one-way network delay (ms)")
-        ax.set_ylabel("mean ink error, board frame (mm)")
+        ax.set_ylabel("paired ink error, board frame (mm)")
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
@@ -431,6 +444,51 @@ def _live_drawing_figure(
     return path
 
 
+def netem_added_rtt_ms(results_dir: Path, size_bytes: int = 64) -> dict[str, float]:
+    """Per emulator profile, the median RTT the netem suite measured for ``size_bytes``
+    datagrams (what a link adds to loop B); empty without ``netem.json``."""
+    path = results_dir / "netem.json"
+    if not path.exists():
+        return {}
+    out: dict[str, float] = {}
+    for r in json.loads(path.read_text()).get("rows") or []:
+        v = _finite(r.get("rtt_p50_ms"))
+        if r.get("size_bytes") == size_bytes and v is not None and r.get("profile"):
+            out[str(r["profile"])] = v
+    return out
+
+
+def extra_sections(suite: str, result: Mapping[str, Any], results_dir: Path) -> list[str]:
+    """Sections derived from a suite's result: E4 (command smoothness) from the drawing rows,
+    E5 (perception budget) from the loops metrics and the netem RTTs."""
+    if suite == "drawing":
+        from bench.drawing import smoothness_lines
+
+        table = smoothness_lines(result.get("rows") or [])
+        if not table:
+            return []
+        return [
+            "## E4: robot command smoothness",
+            "",
+            "Simulated: the robot command stream of each drawing condition above (250 Hz "
+            "controller), with and without the algorithm, across loss (`teleop-bench drawing`).",
+            "",
+            *table,
+            "",
+        ]
+    if suite == "loops":
+        from bench.perception import markdown_lines
+
+        rtts = {"no added delay": 0.0, **netem_added_rtt_ms(results_dir)}
+        src = " and the netem suite's 64 B median RTT per profile" if len(rtts) > 1 else ""
+        return [
+            "## E5: perception budget",
+            "",
+            *markdown_lines(result.get("metrics") or {}, rtts, src),
+        ]
+    return []
+
+
 def _custom_section(
     suite: str, result: Mapping[str, Any], docs: Path, stamp: str
 ) -> list[str] | None:
@@ -531,6 +589,7 @@ def render(docs: Path, runs: Mapping[str, tuple[bool, float, str]] | None = None
         for fig_path in drawings:
             if fig_path.name != "drawing_error_vs_delay.png":
                 lines += [f"![{fig_path.stem}](figures/{fig_path.name})", ""]
+        lines += extra_sections(suite, result, results_dir)
     out = docs / "RESULTS.md"
     out.write_text("\n".join(lines) + "\n")
     return out

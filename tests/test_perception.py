@@ -40,3 +40,27 @@ def test_report_section_counts_what_holds_and_what_is_missing() -> None:
     text = "\n".join(lines)
     assert "20.00 ms **exceeds**" in text and "7.00 ms holds" in text and "missing" in text
     assert "3 of 5 measured checks hold; 10 figures missing" in text
+
+
+def test_report_renders_the_e4_and_e5_sections_from_json(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from bench.report import extra_sections, netem_added_rtt_ms
+
+    results = tmp_path / "results"
+    results.mkdir()
+    (results / "netem.json").write_text(
+        json.dumps({"rows": [{"profile": "5g-dual", "size_bytes": 64, "rtt_p50_ms": 21.0}]})
+    )
+    assert netem_added_rtt_ms(results) == {"5g-dual": 21.0}
+    e5 = extra_sections("loops", {"metrics": {"loop_b_p50_ms": 7.0}}, results)
+    assert e5[0] == "## E5: perception budget" and any("28.00 ms holds" in x for x in e5)
+    row = {
+        "mode": "sim",
+        "network_delay_ms": 0.0,
+        "cmd_jerk_max_m_s3": 1.0,
+        "baseline": "algorithm",
+    }
+    e4 = extra_sections("drawing", {"rows": [row]}, results)
+    assert e4[0] == "## E4: robot command smoothness"
+    assert extra_sections("drawing", {"rows": []}, results) == []
