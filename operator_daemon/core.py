@@ -43,6 +43,7 @@ zero and the proxy reset; kinematics resuming end the alarm.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from array import array
@@ -66,7 +67,7 @@ from shared.arrivals import ArrivalLog
 from shared.clock import ClockFilter, EchoRtt, RttEstimator
 from shared.errors import SceneError, WireError
 from shared.jitter import JitterBuffer, PushResult
-from shared.keys import Keys, session_tag
+from shared.keys import Keys, operator_tag, session_tag
 from shared.loop import PeriodStats, overload_values
 from shared.motion import parse_motion
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
@@ -107,6 +108,7 @@ GAP_BACKOFF_MAX_MS = 10_000.0  # longest wait between gap-triggered snapshot req
 DOMAIN = "operator"
 FORCE_ARROW_M_PER_N = 0.02  # the view draws 1 N as a 2 cm arrow
 log = logging.getLogger(__name__)
+ANNOUNCE_EVERY_TICKS = 1000  # SessionStart again every second (1 kHz ticks)
 
 
 class State(Enum):
@@ -208,7 +210,12 @@ class OperatorCore:
         self.config = config
         self.transport = transport
         self.keys = Keys(config.session)
-        self.tag = session_tag(config.session)
+        self.tag = session_tag(config.session)  # the remote's samples carry the session's
+        # this instance's samples carry its own tag, announced with its epoch in SessionStart
+        # (the remote follows one operator: remote_daemon.binding); set at the first tick
+        self.instance_epoch: int | None = None
+        self.instance_tag = self.tag
+        self.bound_elsewhere = False  # the remote's status names another operator's tag
         self.twin = Twin()
         self._board_id: int | None = None
         self.device = device or make_device(
@@ -322,6 +329,7 @@ class OperatorCore:
                 "clock_replies",
                 "status_messages",
                 "status_sent",
+                "rejected_by_remote",
                 "monitor_interventions",
                 "motion_laws",
                 "bad_motion_laws",
@@ -559,9 +567,9 @@ class OperatorCore:
         self._ticks += 1
         if self._start_ns is None:
             self._start_ns = now_ns
-            self._pub_ctl.put(
-                encode_message(SessionStart(self.config.session, ROLE_OPERATOR, now_ns))
-            )
+            self.instance_epoch = now_ns
+            self.instance_tag = operator_tag(self.config.session, now_ns)
+            self._announce()
         prev = self._prev_tick_ns
         if prev is not None and now_ns - prev > self._period_max_ns:
             self._period_max_ns = now_ns - prev
@@ -702,6 +710,21 @@ class OperatorCore:
             self.counters["status_messages"] += 1
             self.remote_status = msg
             self.monitor_codes = dict(msg.codes)
+            bound = msg.values.get("bound_operator_tag")
+            elsewhere = bound is not None and int(bound) != self.instance_tag
+            if elsewhere != self.bound_elsewhere:
+                self.bound_elsewhere = elsewhere
+                text = (
+                    "the remote follows another operator in this session: this one is "
+                    "rejected (its samples are dropped)"
+                    if elsewhere
+                    else "the remote follows this operator"
+                )
+                log.log(logging.WARNING if elsewhere else logging.INFO, "%s", text)
+                if elsewhere:
+                    self.counters["rejected_by_remote"] += 1
+                if self.viz is not None:
+                    self.viz.event(DOMAIN, text, now_ns, "WARN" if elsewhere else "INFO")
 
     def _monitor_flags(self, intervening: bool, holding: bool, now_ns: int) -> None:
         if intervening != self.monitor_intervening:
@@ -886,7 +909,7 @@ class OperatorCore:
                         ObjectState(o.object_id, o.version, o.position_m, o.orientation_xyzw)
                     )
         sample = OperatorSample(
-            self.tag,
+            self.instance_tag,
             self._seq,
             now_ns,
             state.position_m,
@@ -917,6 +940,8 @@ class OperatorCore:
                 self._probes.pop(next(iter(self._probes)))
             self._pub_ctl.put(encode_message(ClockProbe(self._probe_id, now_ns)))
             self.counters["clock_probes"] += 1
+        if self._ticks % ANNOUNCE_EVERY_TICKS == 0:
+            self._announce()
         hb_every = max(1, round(cfg.heartbeat_interval_ms))
         if self._ticks % hb_every == 0:
             self._hb_seq = (self._hb_seq + 1) & 0xFFFFFFFF
@@ -1038,7 +1063,25 @@ class OperatorCore:
             out["period"] = {k: getattr(ps, k) for k in ps.__dataclass_fields__}
         return out
 
+    def _announce(self) -> None:
+        """``SessionStart`` with this instance's epoch: at start and every second, so a remote
+        that starts (or restarts) later binds to this operator within a second."""
+        assert self.instance_epoch is not None
+        self._pub_ctl.put(
+            encode_message(SessionStart(self.config.session, ROLE_OPERATOR, self.instance_epoch))
+        )
+
     def close(self) -> None:
+        if self.instance_epoch is not None:
+            # the explicit leave: the remote releases its binding (and holds the robot)
+            with contextlib.suppress(Exception):
+                self._pub_ctl.put(
+                    encode_message(
+                        SessionStop(
+                            self.config.session, ROLE_OPERATOR, "shutdown", self.instance_epoch
+                        )
+                    )
+                )
         for sub in self._subs:
             sub.undeclare()
         self.device.close()

@@ -38,6 +38,13 @@ class RemoteConfig(Frozen):
     # 99th percentile of the delay variation (see operator_daemon/config.py)
     jitter: JitterConfig = JitterConfig(max_delay_ms=50.0, quantile=0.99)
     watchdog_timeout_ms: float = Field(default=100.0, gt=0.0, le=10_000.0)
+    operator_takeover_ms: float = Field(
+        default=3000.0,
+        gt=0.0,
+        le=600_000.0,
+        description="a bound operator silent this long may be replaced by another one "
+        "(remote_daemon.binding); until then a second operator is rejected",
+    )
     max_speed_m_s: float = Field(
         default=0.25, gt=0.0, le=1.0, description="Cartesian rate limit of the command"
     )

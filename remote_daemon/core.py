@@ -40,6 +40,7 @@ remote's clock):
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import secrets
 from collections import Counter
@@ -48,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from remote_daemon.arm import ArmKinematics
+from remote_daemon.binding import Announce, OperatorBinding
 from remote_daemon.config import RemoteConfig
 from remote_daemon.ink import InkRecorder
 from remote_daemon.mismatch import CollisionShape, MismatchMapper, MismatchResult, Pose
@@ -69,13 +71,13 @@ from shared.wire.kinematic import (
     ObjectState,
     OperatorSample,
     RemoteSample,
-    accept_for_session,
     decode_operator,
     encode_remote,
     kin_version,
     next_seq,
 )
 from shared.wire.messages import (
+    ROLE_OPERATOR,
     ROLE_REMOTE,
     ClockProbe,
     ClockReply,
@@ -91,9 +93,12 @@ from shared.wire.messages import (
     encode_message,
 )
 
+log = logging.getLogger(__name__)
+
 MS = 1_000_000
 HOLD_WATCHDOG = "watchdog"  # no operator sample for watchdog_timeout_ms
 HOLD_DISENGAGED = "disengaged"  # the operator's samples say engaged = false
+HOLD_UNBOUND = "no operator"  # the bound operator left (SessionStop); none has bound since
 DOMAIN = "remote"
 
 
@@ -183,6 +188,9 @@ class RemoteCore:
         self.transport = transport
         self.keys = Keys(cfg.session)
         self.tag = session_tag(cfg.session)
+        # one operator per session: only the bound operator's samples move the robot
+        self.binding = OperatorBinding(cfg.session, int(cfg.operator_takeover_ms * MS))
+        self._rejected_epochs: set[int] = set()  # reported once each (bounded)
         self.scene = Scene(scene or load_scene(cfg.scene_file or DEFAULT_SCENE))
         self._world = _SceneWorld(self.scene)
         self.robot: RobotDriver = robot or SimRobot(
@@ -280,6 +288,10 @@ class RemoteCore:
                 "ticks",
                 "malformed_dropped",
                 "foreign_dropped",
+                "unbound_dropped",
+                "operators_bound",
+                "operators_rejected",
+                "operators_left",
                 "operator_samples",
                 "late",
                 "lost",
@@ -402,10 +414,56 @@ class RemoteCore:
             elif isinstance(msg, (SessionStart, SessionStop)):
                 if msg.session != self.config.session:
                     self.counters["foreign_dropped"] += 1
+                elif msg.role == ROLE_OPERATOR:
+                    if isinstance(msg, SessionStart):
+                        self._operator_announce(msg.epoch, now_ns)
+                    else:
+                        self._operator_leave(msg.epoch, msg.reason, now_ns)
             elif isinstance(msg, Heartbeat):
                 self.counters["heartbeats_received"] += 1
             else:
                 self.counters["malformed_dropped"] += 1
+
+    def _operator_announce(self, epoch: int, now_ns: int) -> None:
+        """An operator's ``SessionStart``: bind, refresh, take over or reject it."""
+        b = self.binding
+        res = b.announce(epoch, now_ns)
+        if res is Announce.REFRESHED:
+            return
+        if res is Announce.REJECTED:
+            self.counters["operators_rejected"] += 1
+            if epoch not in self._rejected_epochs:
+                if len(self._rejected_epochs) >= 64:
+                    self._rejected_epochs.clear()
+                self._rejected_epochs.add(epoch)
+                self._event("a second operator joined the session: rejected", now_ns, "WARN")
+            return
+        # a new operator (first, after a leave, or replacing a silent one): nothing of the
+        # previous one's stream is played out; the robot follows from where it is held
+        self.counters["operators_bound"] += 1
+        self.jitter.reset()
+        self._op = None
+        self._echo_seq = None
+        self._release(HOLD_UNBOUND, now_ns)
+        what = "took over (the previous one was silent)" if res is Announce.TAKEOVER else "bound"
+        self._event(f"operator {what}", now_ns, "WARN" if res is Announce.TAKEOVER else "INFO")
+
+    def _operator_leave(self, epoch: int, reason: str, now_ns: int) -> None:
+        """An operator's ``SessionStop``: the bound one's releases the binding (the robot
+        holds until the next operator binds); anyone else's is counted and ignored."""
+        if not self.binding.leave(epoch):
+            self.counters["foreign_dropped"] += 1
+            return
+        self.counters["operators_left"] += 1
+        self._hold(HOLD_UNBOUND, now_ns)
+        self.jitter.reset()
+        self._op = None
+        self._event(f"operator left ({reason}): robot holding", now_ns, "WARN")
+
+    def _event(self, text: str, now_ns: int, level: str = "INFO") -> None:
+        log.log(logging.WARNING if level == "WARN" else logging.INFO, "%s", text)
+        if self.viz is not None:
+            self.viz.event(DOMAIN, text, now_ns, level)
 
     def _drain_operator_status(self) -> None:
         for rec in self._op_status_in.drain():
@@ -415,10 +473,19 @@ class RemoteCore:
 
     def _drain_kinematics(self, now_ns: int) -> None:
         c = self.counters
+        binding = self.binding
         for rec in self._kin.drain():
-            s = accept_for_session(rec.payload, decode_operator, self.tag, c)
-            if s is None:
+            try:
+                s = decode_operator(rec.payload)
+            except WireError:
+                c["malformed_dropped"] += 1
                 continue
+            if not binding.accepts(s.session_tag):
+                # not the bound operator's: another session's, a second operator's, or any
+                # operator's before one has announced itself
+                c["foreign_dropped" if binding.bound else "unbound_dropped"] += 1
+                continue
+            binding.seen(now_ns)
             c["operator_samples"] += 1
             self.arrivals.record(s.seq, rec.arrival_ns)
             arrival = rec.arrival_ns + self._shift_ns
@@ -673,6 +740,9 @@ class RemoteCore:
             lost=js.lost,
         )
         values.update(overload)
+        if self.binding.tag is not None:
+            # which operator this remote follows (a rejected one recognises it is not)
+            values["bound_operator_tag"] = float(self.binding.tag)
         self._period_max_ns = 0
         if self.viz is not None:
             for name in ("loop_missed", "loop_period_max_ms", "kin_skipped", "kin_late"):
@@ -683,7 +753,15 @@ class RemoteCore:
             else ("monitor intervening" if self.intervening else "")
         )
         self._pub_status.put(
-            encode_message(Status(ROLE_REMOTE, now_ns, dict(self.monitor_counts), values, text))
+            encode_message(
+                Status(
+                    ROLE_REMOTE,
+                    now_ns,
+                    {**self.monitor_counts, "operators_rejected": self.binding.rejected},
+                    values,
+                    text,
+                )
+            )
         )
         self.counters["status_sent"] += 1
 

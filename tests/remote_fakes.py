@@ -8,9 +8,10 @@ from scipy.spatial.transform import Rotation
 
 from operator_daemon.patterns import Pattern, PatternConfig
 from remote_daemon.core import RemoteCore
-from shared.keys import Keys, session_tag
+from shared.keys import Keys, operator_tag
 from shared.transport import DataClass, MemoryNetwork, Transport
 from shared.wire.kinematic import ObjectState, OperatorSample, encode_operator, next_seq
+from shared.wire.messages import ROLE_OPERATOR, SessionStart, encode_message
 
 MS = 1_000_000
 
@@ -40,7 +41,9 @@ class ScriptedOperator:
         remote_offset_ns: int = 0,
     ) -> None:
         self.keys = Keys(session)
-        self.tag = session_tag(session)
+        self._transport = transport
+        self.session = session
+        self.tag = operator_tag(session, OPERATOR_EPOCH)
         self.remote = remote
         self.pattern = Pattern.from_config(pattern)
         self.twin_delay_ns = round(twin_delay_ms * MS)
@@ -54,6 +57,7 @@ class ScriptedOperator:
     def tick(self, now_ns: int) -> None:
         if self.start_ns is None:
             self.start_ns = now_ns
+            announce(self._transport, self.session)
         scene = self.remote.scene
         bid = scene.board_id
         assert bid is not None
@@ -85,6 +89,17 @@ class ScriptedOperator:
         )
         self._pub.put(encode_operator(sample))
         self.seq = next_seq(self.seq)
+
+
+OPERATOR_EPOCH = 1
+
+
+def announce(transport: Transport, session: str, epoch: int = OPERATOR_EPOCH) -> int:
+    """Publish an operator's ``SessionStart`` (the remote binds to the first one it hears);
+    returns the tag that operator's kinematic samples must carry."""
+    ctl = transport.publisher(Keys(session).operator_control, DataClass.CONTROL)
+    ctl.put(encode_message(SessionStart(session, ROLE_OPERATOR, epoch)))
+    return operator_tag(session, epoch)
 
 
 def network(delay_ms: float = 0.0) -> MemoryNetwork:

@@ -24,7 +24,7 @@ from shared.wire.messages import (
     decode_message,
     encode_message,
 )
-from tests.remote_fakes import MS, ScriptedOperator, network
+from tests.remote_fakes import MS, ScriptedOperator, announce, network
 
 SESSION = "rt"
 OFFSET_NS = 7_000_000_000  # the remote clock runs 7 s ahead of the network's
@@ -104,7 +104,7 @@ def _operator_sample(
 def test_watchdog_holds_then_resumes_without_a_jump() -> None:
     net, core = make(0.0, watchdog_timeout_ms=50.0, robot={"controller_hz": 250.0})
     pub = net.node("op").publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)  # type: ignore[attr-defined]
-    tag = session_tag(SESSION)
+    tag = announce(net.node("op"), SESSION)  # type: ignore[attr-defined]
     robot = core.robot
     period_ms = robot.control_period_ns / MS
     seq = 0
@@ -157,11 +157,12 @@ def test_malformed_and_foreign_messages_are_counted_and_dropped() -> None:
     ctl = node.publisher(keys.operator_control, DataClass.CONTROL)
     rx = RingInbox(maxlen=4096)
     node.subscribe(keys.remote_kinematics, rx)
+    tag = announce(node, SESSION)
     for k in range(50):
         t = k * MS
         kin.put(b"\x00garbage")
         kin.put(_operator_sample(k, t, (0.4, 0.0, 0.25), session_tag("other-session")))
-        kin.put(_operator_sample(k, t, (0.4, 0.0, 0.25), session_tag(SESSION)))
+        kin.put(_operator_sample(k, t, (0.4, 0.0, 0.25), tag))
         ctl.put(b"\xc1not msgpack")
         ctl.put(encode_message(SessionStart("other-session", "operator", 1)))
         net.deliver_due(t)  # type: ignore[attr-defined]
@@ -194,7 +195,7 @@ def test_snapshot_model_clock_status_and_echo() -> None:
             node.request(keys.model_snapshot, encode_message(SnapshotRequest(None)), replies.append)
             ctl.put(encode_message(ClockProbe(7, t)))
         if k == 6:
-            kin.put(_operator_sample(123, t, (0.4, 0.0, 0.25), session_tag(SESSION)))
+            kin.put(_operator_sample(123, t, (0.4, 0.0, 0.25), announce(node, SESSION)))
         net.deliver_due(t)  # type: ignore[attr-defined]
         core.tick(t + OFFSET_NS)
     added = [decode_message(r.payload) for r in model.drain()]
@@ -220,12 +221,11 @@ def test_60hz_controller_and_measurement_delay() -> None:
     """The controller also runs at 60 Hz; a measurement delay shows in loop C."""
     net, core = make(0.0, robot={"controller_hz": 60.0}, observer={"measurement_delay_ms": 20.0})
     pub = net.node("op").publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)  # type: ignore[attr-defined]
+    tag = announce(net.node("op"), SESSION)  # type: ignore[attr-defined]
     for k in range(600):
         t = k * MS
         board = ObjectState(2, 1, *core.scene.pose_at(2, t))
-        pub.put(
-            _operator_sample(k, t, (0.40, 0.03 * k / 600, 0.25), session_tag(SESSION), (board,))
-        )
+        pub.put(_operator_sample(k, t, (0.40, 0.03 * k / 600, 0.25), tag, (board,)))
         net.deliver_due(t)  # type: ignore[attr-defined]
         core.tick(t)
     st = core.stats()
@@ -255,7 +255,7 @@ def test_disengaged_samples_hold_the_robot_and_engaged_ones_resume_without_a_jum
     ALARM sends every sample disengaged, so this also holds the robot then."""
     net, core = make(0.0, robot={"controller_hz": 250.0})
     pub = net.node("op").publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)  # type: ignore[attr-defined]
-    tag = session_tag(SESSION)
+    tag = announce(net.node("op"), SESSION)  # type: ignore[attr-defined]
     seq, _ = _drive(core, net, pub, tag, 0, 0, 500, (0.40, 0.0, 0.25))
     start = np.array(core.robot.state().tool_position_m)
     # disengaged: the operator's target is 10 cm away, the robot must not go there
@@ -278,7 +278,7 @@ def test_the_tools_measured_speed_stays_within_the_cap() -> None:
     limited). Measured here as the tool's own 1 kHz displacement, toward far targets."""
     net, core = make(0.0, robot={"controller_hz": 250.0})
     pub = net.node("op").publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)  # type: ignore[attr-defined]
-    tag = session_tag(SESSION)
+    tag = announce(net.node("op"), SESSION)  # type: ignore[attr-defined]
     seq, path = _drive(core, net, pub, tag, 0, 0, 1500, (0.40, 0.20, 0.15))
     seq, path2 = _drive(core, net, pub, tag, seq, 1500, 2500, (0.30, -0.20, 0.30))
     both = np.concatenate([path, path2])

@@ -20,7 +20,7 @@ tag   message             fields
 17    ClockReply          probe_id u32, t1_ns, t2_ns, t3_ns u64
 18    Heartbeat           role, seq u32, now_ns u64, state
 19    SessionStart        session, role, epoch u64
-20    SessionStop         session, role, reason
+20    SessionStop         session, role, reason, epoch u64
 21    Status              role, now_ns u64, codes {str: i64}, values {str: float}, text
 ====  ==================  ==========================================================
 
@@ -324,10 +324,14 @@ class SessionStart:
 
 @dataclass(frozen=True, slots=True)
 class SessionStop:
+    """A daemon (``role``, the ``epoch`` of its ``SessionStart``) leaves ``session``; an
+    operator's stop releases the remote's binding to it (a hand-over)."""
+
     TAG: ClassVar[int] = 20
     session: str
     role: str
     reason: str
+    epoch: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -730,6 +734,7 @@ _SPECS: dict[type, tuple[tuple[str, tuple[_Conv, _Conv]], ...]] = {
         ("session", _same(_session)),
         ("role", _same(_role)),
         ("reason", _same(_text(MAX_TEXT_CHARS))),
+        ("epoch", _same(_u64)),
     ),
     Status: (
         ("role", _same(_role)),
