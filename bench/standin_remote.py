@@ -14,7 +14,7 @@ import threading
 import time
 
 from shared.config import ZenohConfig
-from shared.keys import Keys, session_tag
+from shared.keys import Keys, instance_tag
 from shared.loop import DeadlineLoop
 from shared.transport import DataClass, FifoInbox, Transport
 from shared.wire.kinematic import ObjectState, RemoteSample, encode_remote, next_seq
@@ -60,7 +60,8 @@ BOARD = ObjectAdded(
 class StandinRemote:
     def __init__(self, transport: Transport, session: str, board_speed_m_s: float = 0.05) -> None:
         self.keys = Keys(session)
-        self.tag = session_tag(session)
+        self.epoch: int | None = None  # announced at the first tick, and every second
+        self.tag = 0
         self.board_speed = board_speed_m_s
         self._t = transport
         self._q = transport.queryable(self.keys.model_snapshot, self._serve)
@@ -69,7 +70,7 @@ class StandinRemote:
         self._ctl_in = FifoInbox()
         transport.subscribe(self.keys.operator_control, self._ctl_in)
         self.seq = 0
-        self._started = False
+        self._next_announce_ns = 0
 
     def _serve(self, _payload: bytes) -> bytes:
         return encode_message(SceneSnapshot(1, (BOARD,)))
@@ -79,9 +80,13 @@ class StandinRemote:
         return a * math.sin(self.board_speed / a * now_ns / 1e9)
 
     def tick(self, now_ns: int) -> None:
-        if not self._started:
-            self._started = True
-            self._ctl.put(encode_message(SessionStart(self.keys.session, ROLE_REMOTE, now_ns)))
+        if self.epoch is None:
+            self.epoch = now_ns
+            self.tag = instance_tag(self.keys.session, now_ns)
+            self._next_announce_ns = now_ns
+        if now_ns >= self._next_announce_ns:
+            self._next_announce_ns = now_ns + 1_000_000_000
+            self._ctl.put(encode_message(SessionStart(self.keys.session, ROLE_REMOTE, self.epoch)))
         for rec in self._ctl_in.drain():
             msg = decode_message(rec.payload)
             if isinstance(msg, ClockProbe):

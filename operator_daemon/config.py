@@ -66,6 +66,14 @@ class OperatorConfig(Frozen):
     alarm_timeout_ms: float = Field(
         default=250.0, gt=0.0, description="remote silent this long → ALARM"
     )
+    remote_takeover_ms: float = Field(
+        default=1500.0,
+        gt=0.0,
+        le=600_000.0,
+        description="a bound remote silent this long may be replaced by another epoch (a "
+        "restart, shared.binding); until then another remote's samples and SessionStart are "
+        "rejected",
+    )
     clock_probe_interval_ms: float = Field(default=200.0, gt=0.0)
     heartbeat_interval_ms: float = Field(default=100.0, gt=0.0)
     snapshot_retry_ms: float = Field(default=500.0, gt=0.0)

@@ -64,10 +64,11 @@ from operator_daemon.rendering import ForceSource, RenderResult, TwinRenderer
 from operator_daemon.twin import ApplyResult, Twin, TwinObject
 from operator_daemon.updater import ModelUpdater
 from shared.arrivals import ArrivalLog
+from shared.binding import Announce, PeerBinding
 from shared.clock import ClockFilter, EchoRtt, RttEstimator
 from shared.errors import SceneError, WireError
 from shared.jitter import JitterBuffer, PushResult
-from shared.keys import Keys, operator_tag, session_tag
+from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats, overload_values
 from shared.motion import parse_motion
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
@@ -76,7 +77,6 @@ from shared.wire.kinematic import (
     ObjectState,
     OperatorSample,
     RemoteSample,
-    accept_for_session,
     decode_remote,
     encode_operator,
     next_seq,
@@ -210,11 +210,12 @@ class OperatorCore:
         self.config = config
         self.transport = transport
         self.keys = Keys(config.session)
-        self.tag = session_tag(config.session)  # the remote's samples carry the session's
-        # this instance's samples carry its own tag, announced with its epoch in SessionStart
-        # (the remote follows one operator: remote_daemon.binding); set at the first tick
+        # each instance's samples carry its own tag, announced with its epoch in SessionStart
+        # (shared.binding): this operator follows one remote instance, the remote one operator
+        self.remote_binding = PeerBinding(config.session, int(config.remote_takeover_ms * MS))
+        self._rejected_epochs: set[int] = set()  # reported once each (bounded)
         self.instance_epoch: int | None = None
-        self.instance_tag = self.tag
+        self.instance_tag = 0  # set with the epoch at the first tick
         self.bound_elsewhere = False  # the remote's status names another operator's tag
         self.twin = Twin()
         self._board_id: int | None = None
@@ -330,6 +331,8 @@ class OperatorCore:
                 "status_messages",
                 "status_sent",
                 "rejected_by_remote",
+                "remotes_rejected",
+                "unbound_dropped",
                 "monitor_interventions",
                 "motion_laws",
                 "bad_motion_laws",
@@ -568,7 +571,7 @@ class OperatorCore:
         if self._start_ns is None:
             self._start_ns = now_ns
             self.instance_epoch = now_ns
-            self.instance_tag = operator_tag(self.config.session, now_ns)
+            self.instance_tag = instance_tag(self.config.session, now_ns)
             self._announce()
         prev = self._prev_tick_ns
         if prev is not None and now_ns - prev > self._period_max_ns:
@@ -710,7 +713,7 @@ class OperatorCore:
             self.counters["status_messages"] += 1
             self.remote_status = msg
             self.monitor_codes = dict(msg.codes)
-            bound = msg.values.get("bound_operator_tag")
+            bound = msg.values.get("bound_instance_tag")
             elsewhere = bound is not None and int(bound) != self.instance_tag
             if elsewhere != self.bound_elsewhere:
                 self.bound_elsewhere = elsewhere
@@ -761,14 +764,39 @@ class OperatorCore:
                 if msg.session != self.config.session:
                     self.counters["foreign_dropped"] += 1
                 elif msg.role == ROLE_REMOTE:
-                    if self._epoch is not None and msg.epoch != self._epoch:
-                        self.counters["remote_restarts"] += 1
-                        self.jitter.reset()
-                        self._snapshot_pending = False
-                        self._request_snapshot(now_ns, "restart")
-                    self._epoch = msg.epoch
-            elif isinstance(msg, (Heartbeat, SessionStop)):
+                    self._remote_announce(msg.epoch, now_ns)
+            elif isinstance(msg, SessionStop):
+                if msg.role == ROLE_REMOTE and msg.session == self.config.session:
+                    # the bound remote's own stop frees the binding for its successor
+                    self.remote_binding.leave(msg.epoch)
+            elif isinstance(msg, Heartbeat):
                 pass
+
+    def _remote_announce(self, epoch: int, now_ns: int) -> None:
+        """A remote's ``SessionStart``: bind, refresh, accept a restart, or reject a second
+        (or forged) remote while the bound one is alive: it moves nothing in the twin."""
+        binding = self.remote_binding
+        had = self._epoch
+        res = binding.announce(epoch, now_ns)
+        if res is Announce.REFRESHED:
+            return
+        if res is Announce.REJECTED:
+            self.counters["remotes_rejected"] += 1
+            if epoch not in self._rejected_epochs:
+                if len(self._rejected_epochs) >= 64:
+                    self._rejected_epochs.clear()
+                self._rejected_epochs.add(epoch)
+                log.warning("a second remote announced itself in this session: rejected")
+                if self.viz is not None:
+                    self.viz.event(DOMAIN, "second remote rejected", now_ns, "WARN")
+            return
+        if had is not None and epoch != had:
+            # a restarted remote (the old one silent, or gone with a SessionStop)
+            self.counters["remote_restarts"] += 1
+            self.jitter.reset()
+            self._snapshot_pending = False
+            self._request_snapshot(now_ns, "restart")
+        self._epoch = epoch
 
     def _drain_model(self, now_ns: int) -> None:
         for replies in self._snap_replies_drain():
@@ -811,10 +839,19 @@ class OperatorCore:
 
     def _drain_kinematics(self, now_ns: int) -> None:
         c = self.counters
+        binding = self.remote_binding
         for rec in self._kin.drain():
-            s = accept_for_session(rec.payload, decode_remote, self.tag, c)
-            if s is None:
+            try:
+                s = decode_remote(rec.payload)
+            except WireError:
+                c["malformed_dropped"] += 1
                 continue
+            if not binding.accepts(s.session_tag):
+                # not the bound remote's: another session's, a second or forged remote's, or
+                # any before the remote has announced itself (within a second of start)
+                c["foreign_dropped" if binding.bound else "unbound_dropped"] += 1
+                continue
+            binding.seen(now_ns)
             c["remote_samples"] += 1
             self.arrivals.record(s.seq, rec.arrival_ns)
             self._last_remote_ns = rec.arrival_ns

@@ -43,7 +43,7 @@ class RemoteConfig(Frozen):
         gt=0.0,
         le=600_000.0,
         description="a bound operator silent this long may be replaced by another one "
-        "(remote_daemon.binding); until then a second operator is rejected",
+        "(shared.binding); until then a second operator is rejected",
     )
     max_speed_m_s: float = Field(
         default=0.25, gt=0.0, le=1.0, description="Cartesian rate limit of the command"

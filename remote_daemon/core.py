@@ -49,7 +49,6 @@ from typing import Any
 import numpy as np
 
 from remote_daemon.arm import ArmKinematics
-from remote_daemon.binding import Announce, OperatorBinding
 from remote_daemon.config import RemoteConfig
 from remote_daemon.ink import InkRecorder
 from remote_daemon.mismatch import CollisionShape, MismatchMapper, MismatchResult, Pose
@@ -59,9 +58,10 @@ from remote_daemon.robot import RobotDriver, SimRobot
 from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
 from shared import quat as qt
 from shared.arrivals import ArrivalLog
+from shared.binding import Announce, PeerBinding
 from shared.errors import TransportError, WireError
 from shared.jitter import JitterBuffer, PushResult
-from shared.keys import Keys, session_tag
+from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats, overload_values
 from shared.ratelimit import TokenBucket
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
@@ -96,6 +96,7 @@ from shared.wire.messages import (
 log = logging.getLogger(__name__)
 
 MS = 1_000_000
+ANNOUNCE_EVERY_TICKS = 1000  # SessionStart again every second (1 kHz ticks)
 HOLD_WATCHDOG = "watchdog"  # no operator sample for watchdog_timeout_ms
 HOLD_DISENGAGED = "disengaged"  # the operator's samples say engaged = false
 HOLD_UNBOUND = "no operator"  # the bound operator left (SessionStop); none has bound since
@@ -187,9 +188,8 @@ class RemoteCore:
         self.config = cfg
         self.transport = transport
         self.keys = Keys(cfg.session)
-        self.tag = session_tag(cfg.session)
         # one operator per session: only the bound operator's samples move the robot
-        self.binding = OperatorBinding(cfg.session, int(cfg.operator_takeover_ms * MS))
+        self.binding = PeerBinding(cfg.session, int(cfg.operator_takeover_ms * MS))
         self._rejected_epochs: set[int] = set()  # reported once each (bounded)
         self.scene = Scene(scene or load_scene(cfg.scene_file or DEFAULT_SCENE))
         self._world = _SceneWorld(self.scene)
@@ -230,6 +230,7 @@ class RemoteCore:
         self._viz_pen_down = False
         self.period_stats: PeriodStats | None = None  # set by the shell
         self.epoch = cfg.epoch if cfg.epoch is not None else secrets.randbits(62)
+        self.instance_tag = instance_tag(cfg.session, self.epoch)  # on every sample it sends
         self._snapshot_bucket = TokenBucket(cfg.snapshot_rate)  # before the queryable
         # inboxes and publishers
         self._kin = RingInbox(maxlen=256)
@@ -375,6 +376,8 @@ class RemoteCore:
             self._publish_status(now_ns)
         if self._ticks % max(1, round(self.config.heartbeat_interval_ms)) == 0:
             self._heartbeat(now_ns)
+        if self._ticks % ANNOUNCE_EVERY_TICKS == 0:
+            self._announce()
         if self.viz is not None and self._ticks % max(1, round(self.config.viz_interval_ms)) == 0:
             self._viz(now_ns)
 
@@ -388,9 +391,7 @@ class RemoteCore:
         # 1 ms tick: the command is 1 ms old when the controller acts on it
         period = self.robot.control_period_ns
         self._next_control_ns = now_ns + (period - MS if period > MS else 0)
-        self._pub_ctl.put(
-            encode_message(SessionStart(self.config.session, ROLE_REMOTE, self.epoch))
-        )
+        self._announce()
         for msg in self.scene.model_messages():
             self._pub_model.put(encode_message(msg))
             self.counters["model_published"] += 1
@@ -704,7 +705,7 @@ class RemoteCore:
             hold_us = min(ECHO_HOLD_MAX_US, max(0, (now_ns - self._echo_recv_ns) // 1000))
         force = self.observer.measure_force(st.force_n)
         sample = RemoteSample(
-            self.tag,
+            self.instance_tag,
             self._seq,
             now_ns,
             self._echo_seq,
@@ -742,7 +743,7 @@ class RemoteCore:
         values.update(overload)
         if self.binding.tag is not None:
             # which operator this remote follows (a rejected one recognises it is not)
-            values["bound_operator_tag"] = float(self.binding.tag)
+            values["bound_instance_tag"] = float(self.binding.tag)
         self._period_max_ns = 0
         if self.viz is not None:
             for name in ("loop_missed", "loop_period_max_ms", "kin_skipped", "kin_late"):
@@ -764,6 +765,13 @@ class RemoteCore:
             )
         )
         self.counters["status_sent"] += 1
+
+    def _announce(self) -> None:
+        """``SessionStart`` with this instance's epoch: at start and every second, so an
+        operator that starts later binds to this remote within a second (shared.binding)."""
+        self._pub_ctl.put(
+            encode_message(SessionStart(self.config.session, ROLE_REMOTE, self.epoch))
+        )
 
     def _heartbeat(self, now_ns: int) -> None:
         state = "holding" if self.holding else ("following" if self._op is not None else "waiting")
@@ -884,7 +892,9 @@ class RemoteCore:
         self._subs.clear()
         with contextlib.suppress(TransportError):  # the transport may be closed already
             self._pub_ctl.put(
-                encode_message(SessionStop(self.config.session, ROLE_REMOTE, "shutdown"))
+                encode_message(
+                    SessionStop(self.config.session, ROLE_REMOTE, "shutdown", self.epoch)
+                )
             )
         self.robot.close()
         if self._own_arm:

@@ -31,10 +31,10 @@ def session_tag(session: str) -> int:
     return zlib.crc32(session.encode()) & 0xFFFF
 
 
-def operator_tag(session: str, epoch: int) -> int:
-    """16-bit tag of one operator instance's kinematic samples: of its session and its epoch
-    (announced in its ``SessionStart``), so the remote tells the operator it is bound to from
-    a second one (:mod:`remote_daemon.binding`)."""
+def instance_tag(session: str, epoch: int) -> int:
+    """16-bit tag of one daemon instance's kinematic samples: of its session and the epoch it
+    announces in its ``SessionStart``, so a receiver tells the peer it is bound to from a
+    second one or a stale one (:mod:`shared.binding`)."""
     return zlib.crc32(f"{session}\x00{epoch}".encode()) & 0xFFFF
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from shared.keys import Keys, session_tag
+from shared.keys import Keys, instance_tag
 from shared.transport import DataClass, FifoInbox, Transport
 from shared.wire.kinematic import ObjectState, RemoteSample, encode_remote, next_seq
 from shared.wire.messages import (
@@ -30,7 +30,8 @@ class FakeRemote:
         clock_offset_ns: int = 0,
     ) -> None:
         self.keys = Keys(session)
-        self.tag = session_tag(session)
+        self.epoch: int | None = None  # announced by start() (or the first tick: epoch 1)
+        self.tag = instance_tag(session, 1)
         self.objects = {o.object_id: o for o in objects}
         self.offset = clock_offset_ns
         self.snapshots_served = 0
@@ -59,6 +60,9 @@ class FakeRemote:
         return encode_message(SceneSnapshot(self.scene_version, tuple(self.objects.values())))
 
     def start(self, epoch: int) -> None:
+        """Announce this remote instance (a new epoch: a restarted remote)."""
+        self.epoch = epoch
+        self.tag = instance_tag(self.keys.session, epoch)
         self._ctl.put(encode_message(SessionStart(self.keys.session, ROLE_REMOTE, epoch)))
 
     def update(self, msg, *, lose: bool = False) -> None:
@@ -82,6 +86,8 @@ class FakeRemote:
 
     def tick(self, now_ns: int) -> None:
         remote_now = now_ns + self.offset
+        if self.epoch is None:
+            self.start(1)
         for rec in self._ctl_in.drain():
             msg = decode_message(rec.payload)
             if isinstance(msg, ClockProbe):

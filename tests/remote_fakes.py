@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from operator_daemon.patterns import Pattern, PatternConfig
 from remote_daemon.core import RemoteCore
-from shared.keys import Keys, operator_tag
+from shared.keys import Keys, instance_tag
 from shared.transport import DataClass, MemoryNetwork, Transport
 from shared.wire.kinematic import ObjectState, OperatorSample, encode_operator, next_seq
 from shared.wire.messages import ROLE_OPERATOR, SessionStart, encode_message
@@ -43,7 +43,7 @@ class ScriptedOperator:
         self.keys = Keys(session)
         self._transport = transport
         self.session = session
-        self.tag = operator_tag(session, OPERATOR_EPOCH)
+        self.tag = instance_tag(session, OPERATOR_EPOCH)
         self.remote = remote
         self.pattern = Pattern.from_config(pattern)
         self.twin_delay_ns = round(twin_delay_ms * MS)
@@ -99,7 +99,7 @@ def announce(transport: Transport, session: str, epoch: int = OPERATOR_EPOCH) ->
     returns the tag that operator's kinematic samples must carry."""
     ctl = transport.publisher(Keys(session).operator_control, DataClass.CONTROL)
     ctl.put(encode_message(SessionStart(session, ROLE_OPERATOR, epoch)))
-    return operator_tag(session, epoch)
+    return instance_tag(session, epoch)
 
 
 def network(delay_ms: float = 0.0) -> MemoryNetwork:

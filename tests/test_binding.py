@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from remote_daemon.binding import Announce, OperatorBinding
 from remote_daemon.config import RemoteConfig
 from remote_daemon.core import HOLD_UNBOUND, RemoteCore
-from shared.keys import Keys, operator_tag, session_tag
+from shared.binding import Announce, PeerBinding
+from shared.keys import Keys, instance_tag, session_tag
 from shared.transport import DataClass, FifoInbox
 from shared.wire.kinematic import OperatorSample, encode_operator
 from shared.wire.messages import ROLE_OPERATOR, SessionStop, Status, decode_message, encode_message
@@ -21,10 +21,10 @@ S = 1_000_000_000
 
 
 def test_binding_rules() -> None:
-    b = OperatorBinding(SESSION, timeout_ns=3 * S)
-    assert not b.bound and not b.accepts(operator_tag(SESSION, 1))
+    b = PeerBinding(SESSION, timeout_ns=3 * S)
+    assert not b.bound and not b.accepts(instance_tag(SESSION, 1))
     assert b.announce(1, 0) is Announce.BOUND
-    assert b.accepts(operator_tag(SESSION, 1)) and not b.accepts(operator_tag(SESSION, 2))
+    assert b.accepts(instance_tag(SESSION, 1)) and not b.accepts(instance_tag(SESSION, 2))
     assert not b.accepts(session_tag(SESSION))  # the plain session tag is nobody's
     assert b.announce(1, S) is Announce.REFRESHED
     assert b.announce(2, S) is Announce.REJECTED and b.rejected == 1
@@ -44,7 +44,7 @@ class Op:
         self.node, self.epoch, self.seq = node, epoch, 0
         self.kin = node.publisher(Keys(SESSION).operator_kinematics, DataClass.KINEMATIC)
         self.ctl = node.publisher(Keys(SESSION).operator_control, DataClass.CONTROL)
-        self.tag = operator_tag(SESSION, epoch)
+        self.tag = instance_tag(SESSION, epoch)
 
     def announce(self) -> None:
         announce(self.node, SESSION, self.epoch)
@@ -123,7 +123,7 @@ def test_a_second_operator_is_rejected_and_moves_the_robot_0_mm() -> None:
     last = sts[-1]
     assert isinstance(last, Status)
     assert last.codes["operators_rejected"] == 15
-    assert int(last.values["bound_operator_tag"]) == a.tag != b.tag
+    assert int(last.values["bound_instance_tag"]) == a.tag != b.tag
     core.close()
 
 
@@ -192,3 +192,46 @@ def test_a_silent_operator_is_replaced_only_after_the_takeover_time(
     moved = np.linalg.norm(np.array(core.robot.state().tool_position_m) - np.array(HOME))
     assert bool(moved > 0.05) is taken_over
     core.close()
+
+
+# -- the operator's side: one remote per session (issue 12, finding 4) -------------------
+
+
+def test_a_forged_remote_moves_nothing_in_the_twin_and_restarts_nothing() -> None:
+    """Issue finding 4: fake SessionStart messages caused 49 "remote restarts" in 10 s and
+    spoofed remote samples moved the twin board 0.30 m. A second remote's announcements and
+    samples (the board 0.30 m away) are rejected while the real remote is alive."""
+    from operator_daemon.config import OperatorConfig
+    from operator_daemon.core import OperatorCore
+    from shared.config import validate
+    from shared.transport import MemoryNetwork
+    from tests.fake_remote import FakeRemote
+    from tests.twin_fakes import board
+
+    net = MemoryNetwork()
+    real = FakeRemote(net.node("remote"), SESSION, [board(version=3)])
+    forged = FakeRemote(net.node("forger"), SESSION, [board(version=3)])
+    forged.move(1, (0.35, 0.30, 0.05))
+    cfg = validate(
+        OperatorConfig, {"session": SESSION, "jitter": {"mode": "fixed", "fixed_delay_ms": 2.0}}
+    )
+    core = OperatorCore(cfg, net.node("operator"))
+    try:
+        real.start(epoch=1)
+        for k in range(3000):
+            t = k * MS
+            if k >= 1000 and k % 200 == 0:
+                forged.start(epoch=1000 + k)  # a new "restart" five times a second
+            net.deliver_due(t)
+            real.tick(t)
+            if k >= 1000:
+                forged.tick(t)  # its samples, at 1 kHz, with its own tag (a peer that
+                # copies the real remote's tag is what TLS + access control stop)
+            core.tick(t)
+        c = core.counters
+        assert c["remote_restarts"] == 0 and c["remotes_rejected"] == 10
+        assert c["foreign_dropped"] >= 1900
+        y = core.twin.objects[1].position_m[1]
+        assert abs(y) < 1e-3, y  # the twin board stayed where the real remote sees it
+    finally:
+        core.close()

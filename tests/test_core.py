@@ -89,7 +89,8 @@ def test_gap_recovery_after_a_lost_model_update() -> None:
 
 
 def test_alarm_when_the_remote_goes_silent_and_recovery_and_restart() -> None:
-    net, remote, core = _setup(alarm_timeout_ms=50.0)
+    # a restart is accepted once the old remote has been silent remote_takeover_ms
+    net, remote, core = _setup(alarm_timeout_ms=50.0, remote_takeover_ms=80.0)
     remote.start(epoch=1)
     _run(net, remote, core, 0, 1500)
     try:
