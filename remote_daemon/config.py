@@ -6,6 +6,7 @@ from pathlib import Path
 
 from pydantic import Field
 
+from remote_daemon.estimator import EstimatorConfig
 from remote_daemon.mismatch import MismatchConfig
 from remote_daemon.monitor import MonitorConfig
 from remote_daemon.observer import ObserverConfig
@@ -35,6 +36,9 @@ class RemoteConfig(Frozen):
     # xArm 6 values found by the monitor's author (the published 0.05 is for another arm)
     monitor: MonitorConfig = MonitorConfig(th_det=0.008, det_stop=0.001)
     observer: ObserverConfig = ObserverConfig()
+    # the observations pass through it before the mapper, the monitor and the published
+    # object states (remote_daemon.estimator: noise filtered, measurement delay predicted away)
+    estimator: EstimatorConfig = EstimatorConfig()
     # 99th percentile of the delay variation (see operator_daemon/config.py)
     jitter: JitterConfig = JitterConfig(max_delay_ms=50.0, quantile=0.99)
     watchdog_timeout_ms: float = Field(default=100.0, gt=0.0, le=10_000.0)
