@@ -19,7 +19,7 @@ remote's clock):
    sample with ``engaged = false`` (hand off the device, or the operator in ALARM) holds the
    robot the same way until an engaged one arrives;
 5. world: true object poses from the scene's motion laws → observer ring (measurement delay,
-   noise) → S;
+   noise) → :class:`ObjectEstimator` (noise filtered, predicted over the measurement delay) → S;
 6. at the robot's controller rate: imitation controller — :class:`MismatchMapper` with the
    twin poses Ŝ carried in the operator sample and the latest S (``mismatch.enabled = False``:
    the operator's pose directly) → Cartesian rate limit → :class:`StateMonitor` (twist from the
@@ -50,6 +50,7 @@ import numpy as np
 
 from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
+from remote_daemon.estimator import ObjectEstimator
 from remote_daemon.ink import InkRecorder
 from remote_daemon.mismatch import CollisionShape, MismatchMapper, MismatchResult, Pose
 from remote_daemon.monitor import MonitorResult, Obstacle, StateMonitor, StatusCode
@@ -222,6 +223,7 @@ class RemoteCore:
                     self._obstacles[oid] = obs
         self.monitor.set_obstacles(list(self._obstacles.values()))
         self.observer = Observer(cfg.observer)
+        self.estimator = ObjectEstimator(cfg.estimator, cfg.observer)
         self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
         self.ink = InkRecorder()
@@ -576,7 +578,8 @@ class RemoteCore:
     def _world_step(self, now_ns: int) -> None:
         poses = {oid: self.scene.pose_at(oid, now_ns) for oid in self.scene.objects}
         self.observer.record(now_ns, poses)
-        self._observed = self.observer.observe(now_ns)
+        # filtered (and predicted over the measurement delay) before anything uses them
+        self._observed = self.estimator.update(now_ns, self.observer.observe(now_ns))
         for oid, obs in self._observed.items():
             o = self._obstacles.get(oid)
             if o is not None and self.scene.moving(oid):
