@@ -15,6 +15,7 @@ from shared.config import Frozen, ZenohConfig
 from shared.errors import ConfigError
 from shared.jitter import JitterConfig
 from shared.keys import check_session
+from shared.plausibility import PlausibilityConfig
 from shared.realtime import RealtimeConfig
 from shared.viz import VizConfig
 
@@ -66,6 +67,8 @@ class OperatorConfig(Frozen):
     alarm_timeout_ms: float = Field(
         default=250.0, gt=0.0, description="remote silent this long → ALARM"
     )
+    # the remote's samples (tool, force, observed object poses) bounded by physics
+    plausibility: PlausibilityConfig = PlausibilityConfig()
     remote_takeover_ms: float = Field(
         default=1500.0,
         gt=0.0,

@@ -71,6 +71,7 @@ from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats, overload_values
 from shared.motion import parse_motion
+from shared.plausibility import PlausibilityGate
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
 from shared.viz import VizSink
 from shared.wire.kinematic import (
@@ -214,6 +215,8 @@ class OperatorCore:
         # (shared.binding): this operator follows one remote instance, the remote one operator
         self.remote_binding = PeerBinding(config.session, int(config.remote_takeover_ms * MS))
         self._rejected_epochs: set[int] = set()  # reported once each (bounded)
+        self._gate = PlausibilityGate(config.plausibility)  # tool, force, object poses
+        self._implausible_logged_ns = -(10**18)
         self.instance_epoch: int | None = None
         self.instance_tag = 0  # set with the epoch at the first tick
         self.bound_elsewhere = False  # the remote's status names another operator's tag
@@ -333,6 +336,7 @@ class OperatorCore:
                 "rejected_by_remote",
                 "remotes_rejected",
                 "unbound_dropped",
+                "implausible_dropped",
                 "monitor_interventions",
                 "motion_laws",
                 "bad_motion_laws",
@@ -790,6 +794,7 @@ class OperatorCore:
                 if self.viz is not None:
                     self.viz.event(DOMAIN, "second remote rejected", now_ns, "WARN")
             return
+        self._gate.reset()
         if had is not None and epoch != had:
             # a restarted remote (the old one silent, or gone with a SessionStop)
             self.counters["remote_restarts"] += 1
@@ -850,6 +855,20 @@ class OperatorCore:
                 # not the bound remote's: another session's, a second or forged remote's, or
                 # any before the remote has announced itself (within a second of start)
                 c["foreign_dropped" if binding.bound else "unbound_dropped"] += 1
+                continue
+            why = self._gate.check(
+                s.ee_position_m,
+                s.send_ns,
+                rec.arrival_ns,
+                objects=[(o.object_id, o.position_m) for o in s.objects],
+                force_n=s.tool_force_n,
+            )
+            if why is not None:
+                # dropped before the jitter buffer: it moves nothing in the twin
+                c["implausible_dropped"] += 1
+                if now_ns - self._implausible_logged_ns >= 1_000 * MS:
+                    self._implausible_logged_ns = now_ns
+                    log.warning("remote sample rejected: %s", why)
                 continue
             binding.seen(now_ns)
             c["remote_samples"] += 1

@@ -139,8 +139,11 @@ class ScriptedDevice(HapticDevice):
     """Follows ``path`` from the first :meth:`read`, in the frame given by ``frame``.
 
     While ``frame`` returns None (no twin board yet) the script does not start: the device
-    hovers at ``home_position_m``, disengaged. Velocity is the finite difference of successive
-    targets. ``engaged`` is True while the script runs (pass ``engage_from_path=True`` to take
+    hovers at ``home_position_m``, disengaged. Once the frame is known the device first glides,
+    still disengaged, from there to the path's first point at ``approach_speed_m_s`` (a hand
+    does not jump: the receivers reject a sample that moves faster than one could,
+    ``shared.plausibility``), then the script starts. Velocity is the finite difference of
+    successive targets. ``engaged`` is True while the script runs (pass ``engage_from_path=True`` to take
     it from the path's pen flag, as CSV paths with an ``engage`` column do); button 0 carries
     the pen flag.
     """
@@ -154,6 +157,7 @@ class ScriptedDevice(HapticDevice):
         workspace: Workspace | None = None,
         home_position_m: Vec3 = (0.35, 0.0, 0.20),
         engage_from_path: bool = False,
+        approach_speed_m_s: float = 0.25,
     ) -> None:
         self.path = path
         self._frame = frame
@@ -161,6 +165,9 @@ class ScriptedDevice(HapticDevice):
         self._workspace = workspace or Workspace((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
         self._home = home_position_m
         self._engage_from_path = engage_from_path
+        self._approach_speed = approach_speed_m_s
+        self._glide_ns: int | None = None  # when the glide to the first point began
+        self._glide_s = 0.0
         self.start_ns: int | None = None
         self._last_pos: Vec3 | None = None
         self._last_ns = 0
@@ -189,10 +196,29 @@ class ScriptedDevice(HapticDevice):
         if pose is None:
             self._last_pos = None
             return DeviceState(self._home, IDENTITY_Q, (0.0, 0.0, 0.0), 0, False, now_ns, self._seq)
+        gliding = False
+        if self.start_ns is None and self._frame is None:
+            self.start_ns = now_ns  # no frame to wait for: the first read is the first point
         if self.start_ns is None:
-            self.start_ns = now_ns
-        pt = self.path.sample(self.path_time_s(now_ns))
-        pos = transform_point(pose, (pt.x_m, pt.y_m, pt.z_m))
+            p0 = self.path.sample(0.0)
+            first = transform_point(pose, (p0.x_m, p0.y_m, p0.z_m))
+            if self._glide_ns is None:
+                self._glide_ns = now_ns
+                self._glide_s = math.dist(self._home, first) / self._approach_speed
+            f = (now_ns - self._glide_ns) / 1e9 / self._glide_s if self._glide_s > 0 else 1.0
+            if f < 1.0:
+                gliding = True
+                h = self._home
+                pos = (
+                    h[0] + (first[0] - h[0]) * f,
+                    h[1] + (first[1] - h[1]) * f,
+                    h[2] + (first[2] - h[2]) * f,
+                )
+            else:
+                self.start_ns = now_ns
+        if not gliding:
+            pt = self.path.sample(self.path_time_s(now_ns))
+            pos = transform_point(pose, (pt.x_m, pt.y_m, pt.z_m))
         if self._last_pos is None or now_ns <= self._last_ns:
             vel: Vec3 = (0.0, 0.0, 0.0)
         else:
@@ -200,6 +226,8 @@ class ScriptedDevice(HapticDevice):
             lp = self._last_pos
             vel = ((pos[0] - lp[0]) * inv_dt, (pos[1] - lp[1]) * inv_dt, (pos[2] - lp[2]) * inv_dt)
         self._last_pos, self._last_ns = pos, now_ns
+        if gliding:
+            return DeviceState(pos, pose[1], vel, 0, False, now_ns, self._seq)
         engaged = pt.pen_down if self._engage_from_path else True
         return DeviceState(pos, pose[1], vel, 1 if pt.pen_down else 0, engaged, now_ns, self._seq)
 

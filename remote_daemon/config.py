@@ -13,6 +13,7 @@ from remote_daemon.observer import ObserverConfig
 from remote_daemon.robot import TOOL_DOWN_XYZW, SimRobotConfig
 from shared.config import Frozen, ZenohConfig
 from shared.jitter import JitterConfig
+from shared.plausibility import PlausibilityConfig
 from shared.ratelimit import TokenBucketConfig
 from shared.realtime import RealtimeConfig
 from shared.viz import VizConfig
@@ -42,6 +43,8 @@ class RemoteConfig(Frozen):
     # 99th percentile of the delay variation (see operator_daemon/config.py)
     jitter: JitterConfig = JitterConfig(max_delay_ms=50.0, quantile=0.99)
     watchdog_timeout_ms: float = Field(default=100.0, gt=0.0, le=10_000.0)
+    # the operator's samples (its tool and its twin's object poses) bounded by physics
+    plausibility: PlausibilityConfig = PlausibilityConfig()
     operator_takeover_ms: float = Field(
         default=3000.0,
         gt=0.0,

@@ -64,6 +64,7 @@ from shared.errors import TransportError, WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats, overload_values
+from shared.plausibility import PlausibilityGate
 from shared.ratelimit import TokenBucket
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
 from shared.viz import VizSink
@@ -192,6 +193,8 @@ class RemoteCore:
         # one operator per session: only the bound operator's samples move the robot
         self.binding = PeerBinding(cfg.session, int(cfg.operator_takeover_ms * MS))
         self._rejected_epochs: set[int] = set()  # reported once each (bounded)
+        self._gate = PlausibilityGate(cfg.plausibility)  # workspace and speed of its samples
+        self._implausible_logged_ns = -(10**18)
         self.scene = Scene(scene or load_scene(cfg.scene_file or DEFAULT_SCENE))
         self._world = _SceneWorld(self.scene)
         self.robot: RobotDriver = robot or SimRobot(
@@ -292,6 +295,7 @@ class RemoteCore:
                 "malformed_dropped",
                 "foreign_dropped",
                 "unbound_dropped",
+                "implausible_dropped",
                 "operators_bound",
                 "operators_rejected",
                 "operators_left",
@@ -444,6 +448,7 @@ class RemoteCore:
         # a new operator (first, after a leave, or replacing a silent one): nothing of the
         # previous one's stream is played out; the robot follows from where it is held
         self.counters["operators_bound"] += 1
+        self._gate.reset()
         self.jitter.reset()
         self._op = None
         self._echo_seq = None
@@ -488,10 +493,23 @@ class RemoteCore:
                 # operator's before one has announced itself
                 c["foreign_dropped" if binding.bound else "unbound_dropped"] += 1
                 continue
+            arrival = rec.arrival_ns + self._shift_ns
+            why = self._gate.check(
+                s.ee_position_m,
+                s.send_ns,
+                arrival,
+                objects=[(o.object_id, o.position_m) for o in s.objects],
+            )
+            if why is not None:
+                # dropped before the jitter buffer: it neither steers nor feeds the watchdog
+                c["implausible_dropped"] += 1
+                if now_ns - self._implausible_logged_ns >= 1_000 * MS:
+                    self._implausible_logged_ns = now_ns
+                    self._event(f"operator sample rejected: {why}", now_ns, "WARN")
+                continue
             binding.seen(now_ns)
             c["operator_samples"] += 1
             self.arrivals.record(s.seq, rec.arrival_ns)
-            arrival = rec.arrival_ns + self._shift_ns
             self._last_arrival_ns = arrival
             self._echo_seq = s.seq
             self._echo_recv_ns = arrival

@@ -38,11 +38,16 @@ def test_scripted_device_follows_the_pattern_in_the_moving_board_frame() -> None
             quat_from_axis_angle((1.0, 0.0, 0.0), math.radians(5) * math.sin(t / 1e9)),
         )
         s = dev.read(t)
+        if dev.start_ns is None:  # the glide from home to the first point, disengaged
+            assert not s.engaged
+            continue
         local = inverse_transform_point(board[0], s.position_m)
         want = pattern.sample(dev.path_time_s(t))
         assert local == pytest.approx((want.x_m, want.y_m, want.z_m), abs=1e-9)
         assert s.engaged
-    assert dev.start_ns == 0
+    # home (0.35, 0, 0.20) to the first point (a corner of the square, on the board): 0.16 m
+    # at 0.25 m/s
+    assert dev.start_ns is not None and 0.5e9 < dev.start_ns < 0.75e9
 
 
 def test_scripted_device_waits_for_a_board() -> None:
@@ -52,7 +57,17 @@ def test_scripted_device_waits_for_a_board() -> None:
     s = dev.read(5 * MS)
     assert (s.position_m, s.engaged, dev.start_ns) == ((0.3, 0.0, 0.2), False, None)
     frame[0] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
-    assert dev.read(7 * MS).engaged and dev.start_ns == 7 * MS
+    s = dev.read(7 * MS)  # the glide to the first point starts, disengaged
+    assert not s.engaged and dev.start_ns is None
+    t, last = 7 * MS, s.position_m
+    while dev.start_ns is None:
+        t += MS
+        s = dev.read(t)
+        assert math.dist(s.position_m, last) <= 0.25e-3 + 1e-12  # ≤ 0.25 m/s, never a jump
+        last = s.position_m
+    assert s.engaged and t - 7 * MS == pytest.approx(
+        math.dist((0.3, 0.0, 0.2), s.position_m) / 0.25 * 1e9, abs=2 * MS
+    )
 
 
 def test_csv_device_in_world_frame_with_engage_column(tmp_path: Path) -> None:
