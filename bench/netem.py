@@ -15,7 +15,9 @@ machine's timing) and ``delivery_late_p50_us`` / ``_p99_us`` (how late its deliv
 sent them: the emulator's share of ``rtt_mean_ms − model_rtt_mean_ms``). A direct echo (no
 proxy) measured in the same run is the baseline of ``ideal_added_p50_us`` /
 ``ideal_added_p99_us``: the RTT quantile through the ``ideal`` proxy minus the direct one at
-64 B (both proxy traversals, there and back).
+64 B (both proxy traversals, there and back), each with its bootstrap 95 % interval
+(``…_ci_lo_us`` / ``…_ci_hi_us``) and ``…_below_noise`` = 1 when that interval contains 0: the
+figure is then smaller than its noise, and the report says so.
 
 Targets: 5g-single mean RTT 10.6 ms (64 B) and 16.1 ms (1400 B), 5g-dual 2×, both with and
 without ``-reorder`` (issue 3 allowed ± 5 % / ± 10 %; the in-order calibration aims at
@@ -43,7 +45,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from bench.results import make_result, print_metrics, write_json
+from bench.results import below_noise, bootstrap_ci, make_result, print_metrics, write_json
 from netem.profiles import RTT_64_MS, RTT_1400_MS
 
 SUITE = "netem"
@@ -155,8 +157,11 @@ def model_figures(stats: dict[str, Any]) -> dict[str, float]:
     }
 
 
-def echo_run(port: int, size_bytes: int, p: Params) -> dict[str, float]:
-    """Send ``size_bytes`` datagrams at ``rate_hz`` for ``duration_s`` to 127.0.0.1:port."""
+def echo_run(
+    port: int, size_bytes: int, p: Params, samples_ms: list[np.ndarray] | None = None
+) -> dict[str, float]:
+    """Send ``size_bytes`` datagrams at ``rate_hz`` for ``duration_s`` to 127.0.0.1:port
+    (the RTTs themselves, ms, appended to ``samples_ms`` when given)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 * 1024 * 1024)
     sock.connect(("127.0.0.1", port))
@@ -195,6 +200,8 @@ def echo_run(port: int, size_bytes: int, p: Params) -> dict[str, float]:
     sock.close()
     kept = rtt_ns[p.warmup_packets :]
     got = kept[kept >= 0] / 1e6
+    if samples_ms is not None:
+        samples_ms.append(got)
     if got.size == 0:
         return {"rtt_mean_ms": float("nan"), "rtt_p50_ms": float("nan"),
                 "rtt_p99_ms": float("nan"), "loss_pct": 100.0, "late_pct": 0.0}  # fmt: skip
@@ -219,18 +226,40 @@ def late_pct(arrivals: list[int], first: int = 0) -> float:
     return 100.0 * late / total if total else 0.0
 
 
+def added_noise_metrics(
+    direct_ms: np.ndarray, ideal_ms: np.ndarray, suffix: str = ""
+) -> dict[str, float]:
+    """The bootstrap 95 % interval (µs) of what the ``ideal`` proxy adds at p50 and p99
+    (quantile through it minus the direct one), and whether the figure is below that noise
+    (the interval contains 0): ``ideal_added_p99_ci_lo_us``, ``…_ci_hi_us``,
+    ``ideal_added_p99_below_noise`` (1/0)."""
+    out: dict[str, float] = {}
+    for q in (50, 99):
+
+        def quantile(x: np.ndarray, q: float = q) -> float:
+            return float(np.percentile(x, q))
+
+        lo, hi = bootstrap_ci(ideal_ms, quantile, other=direct_ms, resamples=300)
+        out[f"ideal_added_p{q}_ci_lo_us{suffix}"] = 1000 * lo
+        out[f"ideal_added_p{q}_ci_hi_us{suffix}"] = 1000 * hi
+        out[f"ideal_added_p{q}_below_noise{suffix}"] = float(below_noise((lo, hi)))
+    return out
+
+
 def run(p: Params) -> tuple[list[dict[str, Any]], dict[str, float]]:
     rows: list[dict[str, Any]] = []
     direct: dict[int, dict[str, float]] = {}
+    samples: dict[tuple[str, int], list[np.ndarray]] = {}
     with echo_server() as eport:
         for size in SIZES:
-            direct[size] = echo_run(eport, size, p)
+            direct[size] = echo_run(eport, size, p, samples.setdefault(("direct", size), []))
             rows.append({"profile": "direct", "size_bytes": size, **direct[size]})
         for profile in ("ideal", *(q for q in p.profiles if q != "ideal")):
             for size in SIZES:  # a proxy per size: its stats then cover that size only
                 stats: dict[str, Any] = {}
+                keep = samples.setdefault((profile, size), []) if profile == "ideal" else None
                 with proxy_process(profile, eport, p.seed, stats) as pport:
-                    row = echo_run(pport, size, p)
+                    row = echo_run(pport, size, p, keep)
                 rows.append({"profile": profile, "size_bytes": size, **row,
                              **model_figures(stats)})  # fmt: skip
     metrics: dict[str, float] = {}
@@ -244,6 +273,9 @@ def run(p: Params) -> tuple[list[dict[str, Any]], dict[str, float]]:
         metrics[f"ideal_added_p99_us{suffix}"] = 1000 * (
             ideal["rtt_p99_ms"] - direct[size]["rtt_p99_ms"]
         )
+        d_ms, i_ms = samples.get(("direct", size)), samples.get(("ideal", size))
+        if d_ms and i_ms:
+            metrics |= added_noise_metrics(d_ms[0], i_ms[0], suffix)
     metrics["direct_rtt_p50_us"] = 1000 * direct[64]["rtt_p50_ms"]
     metrics["direct_rtt_p99_us"] = 1000 * direct[64]["rtt_p99_ms"]
     for (profile, size), target in TARGETS_MS.items():

@@ -20,7 +20,7 @@ from typing import Any
 
 import typer
 
-from bench.results import git_commit, machine
+from bench.results import git_commit, git_dirty_paths, machine
 
 # the live drawing sweep beside the simulated one: the same conditions (5g-single, these
 # delays, algorithm on/off, no loss, no measurement delay), the simulated rows in its result
@@ -72,9 +72,11 @@ TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
         ("operator_period_p999_ms", "<=", 3.0, "operator period p99.9 ≤ 3 ms"),
     ],
     "monitor": [
-        ("monitor_contacts", "<=", 0.0, "no contact at any speed"),
+        ("monitor_contacts", "<=", 0.0, "no contact at any speed (SimRobot plant)"),
         ("monitor_min_distance_m", ">=", 0.005, "minimum distance ≥ the 5 mm hard stop"),
         ("monitor_min_abs_det", ">=", 0.001, "|det J| never below the configured floor"),
+        ("monitor_slides_unfinished", "<=", 0.0, "every slide along the wall finishes"),
+        ("monitor_leave_unfinished", "<=", 0.0, "every singular start is left (|det J| > th_det)"),
     ],
     "rerun": [
         ("period_p99_ratio_on_off", "<=", 1.10, "period p99 with logging within 10 % of without"),
@@ -151,12 +153,6 @@ def _row_checks(suite: str, rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def _relational_checks(suite: str, metrics: Mapping[str, Any]) -> list[str]:
-    if suite == "monitor" and "slide_time_s" in metrics:
-        ok = (metrics["slide_time_s"] or math.inf) < (metrics.get("slide_time_baseline_s") or 0)
-        return [
-            f"- sliding 0.2 m along the wall: {_fmt(metrics['slide_time_s'])} s vs baseline "
-            f"{_fmt(metrics.get('slide_time_baseline_s'))} s → **{'met' if ok else 'MISSED'}**"
-        ]
     return []
 
 
@@ -192,8 +188,24 @@ def _check(metrics: Mapping[str, Any], suite: str) -> list[str]:
             lines.append(f"- {what}: **not measured** (`{metric}` missing)")
             continue
         ok = value <= bound if op == "<=" else value >= bound
-        lines.append(f"- {what}: {_fmt(value)} → **{'met' if ok else 'MISSED'}**")
+        lines.append(
+            f"- {what}: {_fmt(value)}{noise_suffix(metrics, metric)} → "
+            f"**{'met' if ok else 'MISSED'}**"
+        )
     return lines
+
+
+def noise_suffix(metrics: Mapping[str, Any], metric: str) -> str:
+    """For ``X_<unit>`` with ``X_ci_lo_<unit>`` / ``X_ci_hi_<unit>`` in the metrics: its
+    interval, and "below the noise" when the suite flagged ``X_below_noise``."""
+    base, _, unit = metric.rpartition("_")
+    lo, hi = metrics.get(f"{base}_ci_lo_{unit}"), metrics.get(f"{base}_ci_hi_{unit}")
+    if lo is None or hi is None:
+        return ""
+    span = f"95 % interval [{_fmt(lo)}, {_fmt(hi)}] {unit}"
+    if metrics.get(f"{base}_below_noise"):
+        return f" (**below the noise**: {span} contains 0, so this figure shows no effect)"
+    return f" ({span})"
 
 
 def _figures(suite: str, result: Mapping[str, Any], fig_dir: Path, stamp: str) -> list[str]:
@@ -506,11 +518,69 @@ def _custom_section(
         from bench.ticks import markdown_lines
 
         return markdown_lines(result)
+    if suite == "monitor":
+        return monitor_lines(result)
     return None
 
 
-def render(docs: Path, runs: Mapping[str, tuple[bool, float, str]] | None = None) -> Path:
-    """Write ``docs/RESULTS.md`` from ``docs/results/*.json``."""
+def monitor_lines(result: Mapping[str, Any]) -> list[str]:
+    """E6: targets (the slide against both Servo baselines, "did not finish in N s" where a
+    baseline does not), the per-scenario tables, then the metrics."""
+    from bench.monitor import markdown_lines, slide_check_lines
+
+    metrics = result.get("metrics") or {}
+    checks = _check(metrics, "monitor") + slide_check_lines(result)
+    lines = ["## E6: state monitor", ""]
+    if checks:
+        lines += ["Targets:", "", *checks, ""]
+    lines += markdown_lines(result)
+    if metrics:
+        lines += ["| metric | value |", "|---|---|"]
+        lines += [f"| `{k}` | {_fmt(v)} |" for k, v in metrics.items()]
+        lines.append("")
+    return lines
+
+
+class DirtyTreeError(Exception):
+    """``teleop-bench report`` was asked to write docs/RESULTS.md from uncommitted code."""
+
+
+def check_clean_tree(docs: Path, allow_dirty: bool) -> list[str]:
+    """The uncommitted paths outside ``docs`` (the report's own output); raises
+    :class:`DirtyTreeError` when there are any and ``allow_dirty`` is off."""
+    dirty = git_dirty_paths(exclude=[docs]) or []
+    if dirty and not allow_dirty:
+        shown = ", ".join(dirty[:5]) + (f" and {len(dirty) - 5} more" if len(dirty) > 5 else "")
+        raise DirtyTreeError(
+            f"refusing to write {docs / 'RESULTS.md'} from a dirty tree ({len(dirty)} "
+            f"uncommitted path(s): {shown}); commit first, or pass --allow-dirty for a "
+            "development report stamped as such"
+        )
+    return dirty
+
+
+def provenance_lines(commit: str, dirty: Sequence[str] | None) -> list[str]:
+    """The report's first lines after the title: the commit, and a loud stamp when the tree
+    was dirty (``--allow-dirty``)."""
+    if not dirty:
+        return [f"Generated from commit `{commit}` (clean tree)."]
+    shown = ", ".join(f"`{p}`" for p in dirty[:10]) + (
+        f" and {len(dirty) - 10} more" if len(dirty) > 10 else ""
+    )
+    return [
+        f"**DEVELOPMENT REPORT — generated with `--allow-dirty` from commit `{commit}` plus "
+        f"uncommitted changes** in {shown}: these figures belong to no commit.",
+    ]
+
+
+def render(
+    docs: Path,
+    runs: Mapping[str, tuple[bool, float, str]] | None = None,
+    *,
+    dirty: Sequence[str] | None = None,
+) -> Path:
+    """Write ``docs/RESULTS.md`` from ``docs/results/*.json`` (``dirty``: the uncommitted
+    paths it was allowed to be generated with)."""
     results_dir = docs / "results"
     fig_dir = docs / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -518,6 +588,8 @@ def render(docs: Path, runs: Mapping[str, tuple[bool, float, str]] | None = None
     mach = machine()
     lines = [
         "# Results",
+        "",
+        *provenance_lines(commit, dirty),
         "",
         "Generated by `teleop-bench report` — do not edit by hand. "
         f"Commit `{commit[:12]}`, machine: {mach['cpus']} CPUs, Python {mach['python']}, "
@@ -604,6 +676,11 @@ def register(app: typer.Typer) -> None:
         from_json: bool = typer.Option(
             False, "--from-json", help="do not run anything; re-render from docs/results/*.json"
         ),
+        allow_dirty: bool = typer.Option(
+            False,
+            "--allow-dirty",
+            help="development only: run from uncommitted code; the report says so at the top",
+        ),
     ) -> None:
         """Run E1–E6 (transport, netem, loops, drawing, monitor, rerun), the live drawing
         sweep (drawing-live), the operator suite and the daemons' tick/CPU figures (ticks),
@@ -617,6 +694,11 @@ def register(app: typer.Typer) -> None:
                 f"unknown suite {', '.join(unknown)}; known: {', '.join(REPORT_SUITES)}",
                 param_hint="--only",
             )
+        try:
+            dirty = check_clean_tree(docs, allow_dirty)
+        except DirtyTreeError as exc:
+            typer.echo(f"DirtyTreeError: {exc}", err=True)
+            raise typer.Exit(1) from None
         if not from_json:
             log = results_dir / "report.log"
             log.write_text("")
@@ -629,5 +711,9 @@ def register(app: typer.Typer) -> None:
         known: dict[str, Any] = json.loads(runs_file.read_text()) if runs_file.exists() else {}
         known.update({k: list(v) for k, v in runs.items()})
         runs_file.write_text(json.dumps(known, indent=2) + "\n")
-        out = render(docs, {k: (bool(v[0]), float(v[1]), str(v[2])) for k, v in known.items()})
+        out = render(
+            docs,
+            {k: (bool(v[0]), float(v[1]), str(v[2])) for k, v in known.items()},
+            dirty=dirty,
+        )
         typer.echo(f"wrote {out}")
