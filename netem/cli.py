@@ -11,6 +11,7 @@ from typing import Annotated
 import typer
 
 from netem import profiles
+from netem.cut import parse_cut
 from netem.proxy import ProxyConfig, parse_forward, run
 from netem.tc import commands
 from shared.errors import ConfigError, TeleopError
@@ -62,6 +63,17 @@ def proxy(
             "was handed to the socket (for the receive-latency measurement)"
         ),
     ] = None,
+    cut: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="AT_S:DURATION_S: black out both directions from AT_S to AT_S+DURATION_S "
+            "after the first packet (repeatable); SIGUSR1 toggles a cut on demand"
+        ),
+    ] = None,
+    cut_file: Annotated[
+        Path | None,
+        typer.Option(help="the link is cut while this file exists (an on-demand cut)"),
+    ] = None,
     tcp_loss: Annotated[
         str | None,
         typer.Option(
@@ -95,6 +107,8 @@ def proxy(
         live=not quiet,
         warmup_s=warmup_s,
         tap_json=tap_json,
+        cuts=tuple(parse_cut(c) for c in cut or ()),
+        cut_file=cut_file,
     )
     asyncio.run(run(cfg))
 

@@ -26,6 +26,11 @@ loses 50 % from the first packet the handshake rarely completes, the best-effort
 silently ride TCP, and the emulated loss becomes retransmission delay. A warm-up emulates
 applying tc netem to a link that is already up.
 
+Link cuts (:mod:`netem.cut`): ``cuts`` (``--cut AT_S:DURATION_S``, after the first packet),
+SIGUSR1 (toggles a cut) and ``cut_file`` (the link is cut while that file exists) black out
+both directions: UDP datagrams are dropped, TCP streams held and released when the link
+returns (``netem.cut`` says why); the stats JSON lists every cut with its monotonic start/end.
+
 Each forwarder has its own :class:`~netem.model.Link` seeded from ``(seed, proto, index)``.
 """
 
@@ -53,6 +58,7 @@ import numpy as np
 from pydantic import Field
 
 from netem.config import Profile
+from netem.cut import LinkCut
 from netem.model import Link, LinkDirection, Warmup, derive_seed
 from shared.config import Frozen
 from shared.errors import ConfigError, TransportError
@@ -68,6 +74,7 @@ PR_SET_TIMERSLACK = 29
 STREAM_CHUNK_BYTES = 65536
 STREAM_PENDING_LIMIT_BYTES = 4 * 1024 * 1024
 SAMPLES_KEPT = 20_000
+CUT_POLL_S = 0.002  # a held TCP stream / a cut file is checked this often during a cut
 
 
 def parse_addr(text: str) -> Addr:
@@ -123,6 +130,13 @@ class ProxyConfig(Frozen):
         default=None,
         description="at exit, JSON of when each UDP datagram carrying a teleop kinematic "
         "sample was handed to the socket (direction, kind, seq, ns): the receive-latency tap",
+    )
+    cuts: tuple[tuple[float, float], ...] = Field(
+        default=(),
+        description="(at_s, duration_s) black-outs of both directions, after the first packet",
+    )
+    cut_file: Path | None = Field(
+        default=None, description="the link is cut while this file exists (polled every 2 ms)"
     )
 
 
@@ -215,6 +229,8 @@ class FlowStats:
     direction: LinkDirection
     bytes_in: int = 0
     send_errors: int = 0
+    dropped_cut: int = 0  # UDP datagrams dropped by a link cut
+    held_cut: int = 0  # TCP chunks held by a link cut (released when it ends)
     delays_ms: collections.deque[float] = dataclasses.field(
         default_factory=lambda: collections.deque(maxlen=SAMPLES_KEPT)
     )
@@ -239,6 +255,8 @@ class FlowStats:
             "retransmitted": st.retransmitted,
             "unimpaired": st.unimpaired,
             "send_errors": self.send_errors,
+            "dropped_cut": self.dropped_cut,
+            "held_cut": self.held_cut,
             "queue_packets": self.direction.backlog(now_ns),
             "pdu_setups": 0 if self.direction.session is None else self.direction.session.setups,
             "delay_mean_ms": float(delays.mean()) if delays.size else float("nan"),
@@ -301,12 +319,14 @@ class _Forwarder:
         link: Link,
         scheduler: DeliveryScheduler,
         warmup: Warmup | None = None,
+        cut: LinkCut | None = None,
     ) -> None:
         self.listen = listen
         self.target = target
         self.link = link
         self.scheduler = scheduler
         self.warmup = warmup if warmup is not None else Warmup(0)
+        self.cut = cut if cut is not None else LinkCut()
         self.up = FlowStats(link.a_to_b)
         self.down = FlowStats(link.b_to_a)
         self.bound: Addr = listen
@@ -335,8 +355,9 @@ class UdpForwarder(_Forwarder):
         link: Link,
         scheduler: DeliveryScheduler,
         warmup: Warmup | None = None,
+        cut: LinkCut | None = None,
     ) -> None:
-        super().__init__(listen, target, link, scheduler, warmup)
+        super().__init__(listen, target, link, scheduler, warmup, cut)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._sock: socket.socket | None = None
         self._upstream: dict[Any, socket.socket] = {}
@@ -419,13 +440,25 @@ class UdpForwarder(_Forwarder):
 
     def _forward(self, flow: FlowStats, data: bytes, send: Callable[[], None]) -> None:
         now = time.monotonic_ns()
+        cut = self.cut
+        cut.packet(now)
+        if cut.active(now):
+            flow.dropped_cut += 1
+            return
         times = flow.direction.submit(len(data), now, impaired=self.warmup.impaired(now))
         flow.record(len(data), now, times)
+
+        def send_unless_cut() -> None:
+            if cut.active(time.monotonic_ns()):
+                flow.dropped_cut += 1  # in flight when the link went down
+            else:
+                send()
+
         for t in times:
             if t - now <= IMMEDIATE_NS:
                 send()
             else:
-                self.scheduler.schedule(t, send)
+                self.scheduler.schedule(t, send_unless_cut)
 
 
 def _sender(
@@ -468,8 +501,9 @@ class TcpForwarder(_Forwarder):
         link: Link,
         scheduler: DeliveryScheduler,
         warmup: Warmup | None = None,
+        cut: LinkCut | None = None,
     ) -> None:
-        super().__init__(listen, target, link, scheduler, warmup)
+        super().__init__(listen, target, link, scheduler, warmup, cut)
         self._server: asyncio.Server | None = None
         self._conns: set[asyncio.Task[None]] = set()
         self.connections = 0
@@ -506,6 +540,8 @@ class TcpForwarder(_Forwarder):
         self._conns.add(task)
         self.connections += 1
         try:
+            self.cut.packet(time.monotonic_ns())
+            await self._link_up()  # opened during a cut: the SYN gets through when it ends
             try:
                 up_r, up_w = await asyncio.open_connection(self.target[0], self.target[1])
             except OSError:
@@ -520,6 +556,11 @@ class TcpForwarder(_Forwarder):
         finally:
             writer.close()
             self._conns.discard(task)
+
+    async def _link_up(self) -> None:
+        """Return once the link is not cut (at once if it is not)."""
+        while self.cut.active(time.monotonic_ns()):
+            await asyncio.sleep(CUT_POLL_S)
 
     async def _pump(
         self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, flow: FlowStats
@@ -556,13 +597,19 @@ class TcpForwarder(_Forwarder):
         try:
             while True:
                 await room.wait()
+                await self._link_up()  # during a cut the stream is not read: held
                 try:
                     data = await reader.read(STREAM_CHUNK_BYTES)
                 except ConnectionError:
                     break
+                now = time.monotonic_ns()
+                self.cut.packet(now)
+                if self.cut.active(now):
+                    flow.held_cut += 1  # read as the cut began: released when it ends
+                    await self._link_up()
+                    now = time.monotonic_ns()
                 if not data:
                     break
-                now = time.monotonic_ns()
                 impaired = self.warmup.impaired(now)
                 last = flow.direction.submit_stream(len(data), now, impaired=impaired)
                 flow.record(len(data), now, [last])
@@ -595,17 +642,20 @@ class Proxy:
         self.scheduler = DeliveryScheduler()
         self.forwarders: list[UdpForwarder | TcpForwarder] = []
         self.warmup = Warmup(round(cfg.warmup_s * 1e9))  # one clock for every forwarder
+        self.cut = LinkCut(cfg.cuts)  # one link: a cut blacks out every forwarder at once
         self.tap = KinematicTap() if cfg.tap_json is not None else None
         for i, spec in enumerate(cfg.udp):
             listen, target = parse_forward(spec)
             link = Link(cfg.profile, derive_seed(cfg.seed, f"udp:{i}"))
-            fwd = UdpForwarder(listen, target, link, self.scheduler, self.warmup)
+            fwd = UdpForwarder(listen, target, link, self.scheduler, self.warmup, self.cut)
             fwd.tap = self.tap
             self.forwarders.append(fwd)
         for i, spec in enumerate(cfg.tcp):
             listen, target = parse_forward(spec)
             link = Link(cfg.profile, derive_seed(cfg.seed, f"tcp:{i}"))
-            self.forwarders.append(TcpForwarder(listen, target, link, self.scheduler, self.warmup))
+            self.forwarders.append(
+                TcpForwarder(listen, target, link, self.scheduler, self.warmup, self.cut)
+            )
         if not self.forwarders:
             raise ConfigError("give at least one --udp LISTEN=TARGET or --tcp LISTEN=TARGET")
         self.started_ns = time.monotonic_ns()
@@ -649,6 +699,7 @@ class Proxy:
                     "a_to_b": self.cfg.profile.a_to_b.tcp_loss,
                     "b_to_a": self.cfg.profile.b_to_a.tcp_loss,
                 },
+                "cut": self.cut.snapshot(now),
                 "scheduled_pending": self.scheduler.pending(),
                 "delivery_late_p50_us": lq[0],
                 "delivery_late_p99_us": lq[1],
@@ -707,6 +758,11 @@ async def serve(proxy: Proxy, stop: asyncio.Event) -> dict[str, Any]:
     cfg = proxy.cfg
     if cfg.ready_file is not None:
         write_json_atomic(cfg.ready_file, proxy.bound_addresses())
+    watcher = (
+        asyncio.create_task(watch_cut_file(proxy.cut, cfg.cut_file))
+        if cfg.cut_file is not None
+        else None
+    )
     live_ctx: Any = contextlib.nullcontext()
     if cfg.live:
         from rich.live import Live
@@ -725,6 +781,10 @@ async def serve(proxy: Proxy, stop: asyncio.Event) -> dict[str, Any]:
                 if live is not None:
                     live.update(stats_table(snap), refresh=True)
     finally:
+        if watcher is not None:
+            watcher.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await watcher
         await proxy.close()
         snap = proxy.snapshot()
         if cfg.stats_json is not None:
@@ -734,17 +794,30 @@ async def serve(proxy: Proxy, stop: asyncio.Event) -> dict[str, Any]:
     return snap
 
 
+async def watch_cut_file(cut: LinkCut, path: Path) -> None:
+    """Start a manual cut when ``path`` appears, end it when it goes (checked every
+    :data:`CUT_POLL_S`); between those, SIGUSR1 may still toggle."""
+    was = False
+    while True:
+        now = path.exists()
+        if now != was:
+            cut.set_manual(now, time.monotonic_ns(), "file")
+            was = now
+        await asyncio.sleep(CUT_POLL_S)
+
+
 async def run(cfg: ProxyConfig) -> dict[str, Any]:
     """Run the proxy until SIGINT/SIGTERM (clean shutdown: stats written, sockets closed);
-    returns the final stats snapshot."""
+    SIGUSR1 toggles a link cut. Returns the final stats snapshot."""
     proxy = Proxy(cfg)
     await proxy.open()
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    loop.add_signal_handler(signal.SIGUSR1, lambda: proxy.cut.toggle(time.monotonic_ns()))
     try:
         return await serve(proxy, stop)
     finally:
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
             loop.remove_signal_handler(sig)
