@@ -134,6 +134,7 @@ class SimSession:
         self.command_ns: list[int] = []
         self.command_m: list[tuple[float, float, float]] = []
         robot = self.remote.robot
+        assert robot is not None  # simulated-clock sessions run the stage inline
         send = robot.command
 
         def command(position_m: Any, orientation_xyzw: Any, now_ns: int) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 
@@ -33,6 +34,13 @@ class RemoteConfig(Frozen):
         default=None, description="scene TOML (None: the shipped scenes/whiteboard.toml)"
     )
     robot: SimRobotConfig = SimRobotConfig()
+    controller: Literal["inline", "process"] = Field(
+        default="inline",
+        description="where the command pipeline and the simulated robot run: in the core's "
+        "tick (simulated-clock sessions, tests) or in a process of their own beside the "
+        "daemon, so the 1 kHz receive/publish path never waits for IK, monitor or mismatch "
+        "(teleop-remote's default: remote_daemon.stage_proc)",
+    )
     mismatch: MismatchConfig = MismatchConfig()
     # xArm 6 values found by the monitor's author (the published 0.05 is for another arm)
     monitor: MonitorConfig = MonitorConfig(th_det=0.008, det_stop=0.001)

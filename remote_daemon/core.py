@@ -43,7 +43,6 @@ import contextlib
 import logging
 import math
 import secrets
-from collections import Counter
 from typing import Any
 
 import numpy as np
@@ -52,12 +51,10 @@ from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
 from remote_daemon.estimator import ObjectEstimator
 from remote_daemon.ink import InkRecorder
-from remote_daemon.mismatch import CollisionShape, MismatchMapper, MismatchResult, Pose
-from remote_daemon.monitor import MonitorResult, Obstacle, StateMonitor, StatusCode
 from remote_daemon.observer import Observation, Observer
-from remote_daemon.robot import RobotDriver, SimRobot
+from remote_daemon.robot import RobotDriver
 from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
-from shared import quat as qt
+from remote_daemon.stage import Stage, StageInput, make_stage
 from shared.arrivals import ArrivalLog
 from shared.binding import Announce, PeerBinding
 from shared.errors import TransportError, WireError
@@ -84,12 +81,10 @@ from shared.wire.messages import (
     ClockProbe,
     ClockReply,
     Heartbeat,
-    Primitive,
     SessionStart,
     SessionStop,
     SnapshotRequest,
     Status,
-    TriangleMesh,
     decode_expected,
     decode_message,
     encode_message,
@@ -114,61 +109,6 @@ def _spread(values: np.ndarray, n: int) -> np.ndarray:
     if len(values) <= n:
         return np.asarray(values)
     return np.asarray(values)[np.linspace(0, len(values) - 1, n).astype(np.int64)]
-
-
-class _SceneWorld:
-    """The board's true surface for the simulated marker (robot.ToolWorld)."""
-
-    def __init__(self, scene: Scene) -> None:
-        self.scene = scene
-        bid = scene.board_id
-        self._half: np.ndarray | None = None
-        if bid is not None:
-            g = scene.objects[bid].geometry
-            if isinstance(g, Primitive) and g.half_extents_m is not None:
-                self._half = np.asarray(g.half_extents_m, dtype=float)
-
-    def board_surface(self, now_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        bid = self.scene.board_id
-        if bid is None or self._half is None:
-            return None
-        pos, quat = self.scene.pose_at(bid, now_ns)
-        return np.asarray(pos), qt.matrix(quat), self._half
-
-
-def collision_shape(geometry: Any) -> CollisionShape | None:
-    """The mismatch algorithm's shape of a wire geometry (None for planes)."""
-    if isinstance(geometry, TriangleMesh):
-        return CollisionShape.mesh(
-            geometry.vertices_array().astype(float), geometry.indices_array()
-        )
-    g: Primitive = geometry
-    if g.shape == "box" and g.half_extents_m is not None:
-        return CollisionShape.box([2.0 * h for h in g.half_extents_m])
-    if g.shape == "sphere" and g.radius_m is not None:
-        return CollisionShape.sphere(g.radius_m)
-    if g.shape == "cylinder" and g.radius_m is not None and g.height_m is not None:
-        return CollisionShape.cylinder(g.radius_m, g.height_m)
-    if g.shape == "capsule" and g.radius_m is not None and g.height_m is not None:
-        return CollisionShape.capsule(g.radius_m, g.height_m)
-    return None
-
-
-def monitor_obstacle(name: str, geometry: Any) -> Obstacle | None:
-    if isinstance(geometry, TriangleMesh):
-        return Obstacle.mesh(
-            name, geometry.vertices_array().astype(float), geometry.indices_array()
-        )
-    g: Primitive = geometry
-    if g.shape == "box" and g.half_extents_m is not None:
-        return Obstacle.box(name, [2.0 * h for h in g.half_extents_m])
-    if g.shape == "sphere" and g.radius_m is not None:
-        return Obstacle.sphere(name, g.radius_m)
-    if g.shape == "cylinder" and g.radius_m is not None and g.height_m is not None:
-        return Obstacle.cylinder(name, g.radius_m, g.height_m)
-    if g.shape == "capsule" and g.radius_m is not None and g.height_m is not None:
-        return Obstacle.capsule(name, g.radius_m, g.height_m)
-    return None
 
 
 class RemoteCore:
@@ -196,41 +136,22 @@ class RemoteCore:
         self._gate = PlausibilityGate(cfg.plausibility)  # workspace and speed of its samples
         self._implausible_logged_ns = -(10**18)
         self.scene = Scene(scene or load_scene(cfg.scene_file or DEFAULT_SCENE))
-        self._world = _SceneWorld(self.scene)
-        self.robot: RobotDriver = robot or SimRobot(
-            cfg.robot,
-            self._world,
-            tool_speed_limit_m_s=min(cfg.max_speed_m_s, cfg.monitor.max_speed_m_s),
-        )
-        arm = getattr(self.robot, "arm", None)
-        self._own_arm = not isinstance(arm, ArmKinematics)
-        self.arm: ArmKinematics = (
-            arm
-            if isinstance(arm, ArmKinematics)
-            else ArmKinematics(
-                cfg.robot.urdf, cfg.robot.marker.length_m, tool_radius_m=cfg.robot.marker.radius_m
-            )
-        )
-        self.mapper = MismatchMapper(config=cfg.mismatch)
-        self.monitor = StateMonitor(self.arm, cfg.monitor)
-        self._obstacles: dict[int, Obstacle] = {}
-        for oid, s in self.scene.objects.items():
-            shape = collision_shape(s.geometry)
-            if shape is not None:
-                self.mapper.set_shape(oid, shape)
-            if s.config.obstacle and not s.config.board:
-                obs = monitor_obstacle(s.config.name, s.geometry)
-                if obs is not None:
-                    # placed at its configured pose (moving ones follow the observer)
-                    obs.move(*self.scene.pose_at(oid, 0))
-                    self._obstacles[oid] = obs
-        self.monitor.set_obstacles(list(self._obstacles.values()))
+        # the command pipeline and the robot (remote_daemon.stage), in this process or in one
+        # of its own (``controller = "process"``): the same code, the same inputs
+        self.stage: Stage = make_stage(cfg, self.scene, scene, robot)
+        inline = self.stage.inline
+        # the in-process stage's parts, for tests and the simulated-clock benchmarks
+        self.robot = inline.robot if inline is not None else None
+        self.monitor = inline.monitor if inline is not None else None
+        self.mapper = inline.mapper if inline is not None else None
+        self._obstacles = inline.obstacles if inline is not None else {}
+        self._viz_arm: ArmKinematics | None = inline.arm if inline is not None else None
+        self._own_viz_arm = False
         self.observer = Observer(cfg.observer)
         self.estimator = ObjectEstimator(cfg.estimator, cfg.observer)
         self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
         self.ink = InkRecorder()
-        self._cmd_seq = -1  # the operator sample of the latest command (paired drawing error)
         self.viz = viz if viz is not None and viz.enabled else None
         self._viz_pen_down = False
         self.period_stats: PeriodStats | None = None  # set by the shell
@@ -263,32 +184,15 @@ class RemoteCore:
         self._last_arrival_ns: int | None = None
         self._echo_seq: int | None = None
         self._echo_recv_ns = 0
-        self._next_control_ns: int | None = None
-        self._cmd_pos: np.ndarray | None = None
-        self._cmd_quat: np.ndarray | None = None
         self._hold_reasons: set[str] = set()
         self.watchdog_holding = False
         self.watchdog_trips = 0
         self.watchdog_hold_ns: int | None = None
-        self.intervening = False
-        self._last_monitor: MonitorResult | None = None
-        self.last_mismatch: MismatchResult | None = None
         self._observed: dict[int, Observation] = {}
-        self._loop_c = np.zeros((cfg.loop_c_capacity, 2), dtype=np.int64)
-        self._loop_c_n = 0
-        self._loop_c_total = 0
-        self._loop_c_last_true: dict[int, int] = {}
-        # loop B hops of the operator samples the controller applied (first use of each):
-        # (operator send ns on the operator clock, arrival, jitter release, command), remote clock
-        self._loop_b = np.zeros((LOOP_B_ROWS, 4), dtype=np.int64)
-        self._loop_b_total = 0
-        self._op_arrival_ns = 0
+        self._op_arrival_ns = 0  # of the released operator sample (loop B)
         self._op_release_ns = 0
-        self._loop_b_seq: int | None = None
-        self.monitor_counts: Counter[str] = Counter()
         self._prev_tick_ns: int | None = None
         self._period_max_ns = 0
-        self.max_command_step_m = 0.0
         self.counters: dict[str, int] = dict.fromkeys(
             (
                 "ticks",
@@ -313,12 +217,9 @@ class RemoteCore:
                 "heartbeats_sent",
                 "heartbeats_received",
                 "status_sent",
-                "control_ticks",
-                "commands",
                 "watchdog_holds",
                 "watchdog_resumes",
                 "disengaged_holds",
-                "monitor_interventions",
                 "ink_points",
             ),
             0,
@@ -370,12 +271,12 @@ class RemoteCore:
         self._watchdog(now_ns)
         self._engagement(now_ns)
         self._world_step(now_ns)
-        assert self._next_control_ns is not None
-        if now_ns >= self._next_control_ns:
-            period = self.robot.control_period_ns
-            self._next_control_ns += period * max(1, (now_ns - self._next_control_ns) // period + 1)
-            self._control(now_ns, period / 1e9)
-        self.robot.update(now_ns)
+        self.stage.set_input(
+            StageInput(
+                self._op, self._op_arrival_ns, self._op_release_ns, self._observed, self.holding
+            )
+        )
+        self.stage.step(now_ns)
         self._ink(now_ns)
         self._publish(now_ns)
         if self._ticks % max(1, round(self.config.status_interval_ms)) == 0:
@@ -391,12 +292,7 @@ class RemoteCore:
         self._started_ns = now_ns
         self.scene.start(now_ns)
         self._snapshot_bytes = encode_message(self.scene.snapshot())
-        self.robot.connect(now_ns)
-        # the command stage runs one tick before the robot's controller tick (the robot's
-        # schedule starts at connect), so mismatch + monitor and the robot's IK never share a
-        # 1 ms tick: the command is 1 ms old when the controller acts on it
-        period = self.robot.control_period_ns
-        self._next_control_ns = now_ns + (period - MS if period > MS else 0)
+        self.stage.connect(now_ns)
         self._announce()
         for msg in self.scene.model_messages():
             self._pub_model.put(encode_message(msg))
@@ -572,21 +468,14 @@ class RemoteCore:
                 self.viz.event(DOMAIN, "operator engaged", now_ns)
 
     def _hold(self, reason: str, now_ns: int) -> None:
-        """Stop the robot for ``reason`` (it stays stopped while any reason holds)."""
-        if not self._hold_reasons:
-            self.robot.hold(now_ns)
+        """Stop the robot for ``reason`` (it stays stopped while any reason holds: the stage
+        holds it in this tick)."""
         self._hold_reasons.add(reason)
 
     def _release(self, reason: str, now_ns: int) -> None:
         """Drop one hold reason; with none left the robot follows again, the command
         re-anchored at the held pose (so it moves on no faster than the rate limit)."""
         self._hold_reasons.discard(reason)
-        if self._hold_reasons or not self.robot.holding:
-            return
-        self.robot.resume(now_ns)
-        st = self.robot.state()
-        self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
-        self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
 
     @property
     def holding(self) -> bool:
@@ -598,96 +487,9 @@ class RemoteCore:
         self.observer.record(now_ns, poses)
         # filtered (and predicted over the measurement delay) before anything uses them
         self._observed = self.estimator.update(now_ns, self.observer.observe(now_ns))
-        for oid, obs in self._observed.items():
-            o = self._obstacles.get(oid)
-            if o is not None and self.scene.moving(oid):
-                o.move(obs.position_m, obs.orientation_xyzw)
-
-    def _control(self, now_ns: int, dt_s: float) -> None:
-        c = self.counters
-        c["control_ticks"] += 1
-        op = self._op
-        if op is None or self.holding:
-            return
-        cfg = self.config
-        # operator orientation → tool orientation
-        tool_q = cfg.tool_orientation_xyzw
-        q_in = qt.mul(op.ee_orientation_xyzw, tool_q) if cfg.follow_orientation else tool_q
-        twin = {o.object_id: Pose(o.position_m, o.orientation_xyzw) for o in op.objects}
-        real: dict[int, Pose] = {}
-        for oid in twin:
-            obs = self._observed.get(oid)
-            if obs is not None:
-                real[oid] = Pose(obs.position_m, obs.orientation_xyzw)
-        res = self.mapper.target(op.ee_position_m, q_in, twin, real)
-        self.last_mismatch = res
-        # loop C: every 1 ms step of a moving object's true motion since the last
-        # controller use → this controller tick, the first to act on it (so the wait for
-        # the next controller tick counts, as well as the measurement delay)
-        for oid in real:
-            if self.scene.moving(oid):
-                true_ns = self._observed[oid].true_ns
-                last = self._loop_c_last_true.get(oid, true_ns - 1_000_000)
-                for m in range(max(last + 1_000_000, true_ns - 64_000_000), true_ns + 1, 1_000_000):
-                    self._record_loop_c(m, now_ns)
-                self._loop_c_last_true[oid] = true_ns
-        target = np.asarray(res.position_m, dtype=float)
-        quat = np.asarray(res.orientation_xyzw, dtype=float)
-        # Cartesian rate limit (also the re-anchoring after a watchdog hold)
-        st = self.robot.state()
-        if self._cmd_pos is None:
-            self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
-            self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
-        step = target - self._cmd_pos
-        max_step = cfg.max_speed_m_s * dt_s
-        n = math.sqrt(float(step[0]) ** 2 + float(step[1]) ** 2 + float(step[2]) ** 2)
-        if n > max_step:
-            step *= max_step / n
-        cmd = self._cmd_pos + step
-        # state monitor on the commanded twist (the command's own rate over this period)
-        if cfg.monitor.enabled:
-            prev_pos = self._cmd_pos
-            prev_q = self._cmd_quat if self._cmd_quat is not None else quat
-            lin = (cmd - prev_pos) / dt_s
-            ang = np.asarray(qt.relative_rotvec(quat, prev_q)) / dt_s
-            mres = self.monitor.update(st.q, np.concatenate([lin, ang]), dt_s)
-            self._last_monitor = mres
-            acted = [code for code in mres.codes if code is not StatusCode.NO_WARNING]
-            for code in acted:
-                self.monitor_counts[code.name] += 1
-            intervening = bool(acted)
-            if intervening and not self.intervening:
-                c["monitor_interventions"] += 1
-            self.intervening = intervening
-            if intervening:
-                cmd = prev_pos + mres.twist[:3] * dt_s
-                quat = np.array(qt.mul(qt.from_rotvec(mres.twist[3:] * dt_s), prev_q))
-        self.max_command_step_m = max(
-            self.max_command_step_m, float(np.linalg.norm(cmd - self._cmd_pos))
-        )
-        self._cmd_pos = cmd
-        self._cmd_quat = quat
-        self.robot.command(cmd, quat, now_ns)
-        self._cmd_seq = op.seq
-        c["commands"] += 1
-        if op.seq != self._loop_b_seq:
-            self._loop_b_seq = op.seq
-            self._loop_b[self._loop_b_total % LOOP_B_ROWS] = (
-                op.send_ns,
-                self._op_arrival_ns,
-                self._op_release_ns,
-                now_ns,
-            )
-            self._loop_b_total += 1
-
-    def _record_loop_c(self, true_ns: int, use_ns: int) -> None:
-        cap = len(self._loop_c)
-        self._loop_c[self._loop_c_total % cap] = (true_ns, use_ns)
-        self._loop_c_total += 1
-        self._loop_c_n = min(self._loop_c_n + 1, cap)
 
     def _ink(self, now_ns: int) -> None:
-        contact = getattr(self.robot, "marker_contact", None)
+        contact = self.stage.contact()
         if contact is None or not contact.in_contact:
             if self._viz_pen_down and self.viz is not None:
                 self.viz.pen_up(DOMAIN, now_ns, self.scene.board_id)
@@ -699,7 +501,7 @@ class RemoteCore:
             contact.tip_board_m[0],
             contact.tip_board_m[1],
             math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
-            self._cmd_seq,
+            self.stage.cmd_seq,
         )
         self.counters["ink_points"] += 1
         if self.viz is not None:  # ink lives in the board's frame, so it moves with the board
@@ -707,7 +509,7 @@ class RemoteCore:
             self._viz_pen_down = True
 
     def _publish(self, now_ns: int) -> None:
-        st = self.robot.state()
+        st = self.stage.state()
         vel = self.config.publish_velocities
         objs = []
         for oid, obs in self._observed.items():
@@ -738,7 +540,7 @@ class RemoteCore:
             st.tool_velocity_m_s if vel else None,
             tuple(objs),
             holding=self.holding,
-            monitor_intervening=self.intervening,
+            monitor_intervening=self.stage.intervening,
             in_contact=st.in_contact,
         )
         self._pub_kin.put(encode_remote(sample))
@@ -746,13 +548,7 @@ class RemoteCore:
         self.counters["published"] += 1
 
     def _publish_status(self, now_ns: int) -> None:
-        m = self._last_monitor
-        values: dict[str, float] = {}
-        if m is not None:
-            if math.isfinite(m.min_distance_m):
-                values["min_distance_m"] = float(m.min_distance_m)
-            values["abs_det"] = float(m.abs_det)
-            values["speed_scale"] = float(m.speed_scale)
+        values: dict[str, float] = dict(self.stage.monitor_values())
         js = self.jitter.stats()
         overload = overload_values(
             self.period_stats,
@@ -772,14 +568,14 @@ class RemoteCore:
         text = (
             f"holding ({', '.join(sorted(self._hold_reasons))})"
             if self.holding
-            else ("monitor intervening" if self.intervening else "")
+            else ("monitor intervening" if self.stage.intervening else "")
         )
         self._pub_status.put(
             encode_message(
                 Status(
                     ROLE_REMOTE,
                     now_ns,
-                    {**self.monitor_counts, "operators_rejected": self.binding.rejected},
+                    {**self.stage.monitor_counts, "operators_rejected": self.binding.rejected},
                     values,
                     text,
                 )
@@ -812,45 +608,59 @@ class RemoteCore:
                 obs.orientation_xyzw,
                 now_ns,
             )
-        st = self.robot.state()
-        links = [tuple(self.arm.link_pose(st.q, j)[0]) for j in self.arm.moving_links]
+        st = self.stage.state()
+        arm = self._viz_arm
+        if arm is None:  # the stage runs in its own process: an arm model here for the view
+            cfg = self.config.robot
+            arm = self._viz_arm = ArmKinematics(
+                cfg.urdf, cfg.marker.length_m, tool_radius_m=cfg.marker.radius_m
+            )
+            self._own_viz_arm = True
+        links = [tuple(arm.link_pose(st.q, j)[0]) for j in arm.moving_links]
         viz.robot(DOMAIN, [(0.0, 0.0, 0.0), *links, tuple(st.tool_position_m)], now_ns)  # type: ignore[list-item]
         viz.point("remote/tool", st.tool_position_m, now_ns)
         viz.arrow("remote/force", st.tool_position_m, tuple(0.02 * f for f in st.force_n), now_ns)  # type: ignore[arg-type]
         viz.scalar("remote/force_n", math.sqrt(sum(f * f for f in st.force_n)), now_ns)
-        if self.last_mismatch is not None:
+        if self.config.mismatch.enabled:
+            sx, sy, sz = self.stage.mismatch_shift_m()
             viz.scalar(
-                "remote/mismatch_shift_mm",
-                float(np.linalg.norm(self.last_mismatch.shift_m)) * 1e3,
-                now_ns,
+                "remote/mismatch_shift_mm", math.sqrt(sx * sx + sy * sy + sz * sz) * 1e3, now_ns
             )
 
     # -- results ---------------------------------------------------------------------------
 
+    @property
+    def intervening(self) -> bool:
+        """True while the state monitor corrects the command."""
+        return self.stage.intervening
+
+    @property
+    def max_command_step_m(self) -> float:
+        """The largest step between two successive commands (≤ the rate limit's)."""
+        return float(self.stage.results()["max_command_step_m"])
+
+    @max_command_step_m.setter
+    def max_command_step_m(self, value: float) -> None:
+        self.stage.reset_max_command_step(value)
+
     def loop_c_ns(self) -> np.ndarray:
         """(n, 2) int64 rows (true-motion ns, controller-use ns), oldest first."""
-        n, cap, total = self._loop_c_n, len(self._loop_c), self._loop_c_total
-        if total <= cap:
-            return self._loop_c[:n].copy()
-        k = total % cap
-        return np.concatenate([self._loop_c[k:], self._loop_c[:k]])
+        return np.asarray(self.stage.results()["loop_c_ns"], dtype=np.int64).reshape(-1, 2)
 
     def loop_b_rows(self) -> np.ndarray:
         """(n, 4) int64 rows, oldest first: per operator sample the controller applied (its
         first use), (send ns on the operator's clock, arrival, jitter release, command) on the
         remote clock; the remote sample published in the command's tick has ``send_ns`` equal
         to the command time (how :mod:`bench.loops` joins it with the operator's rows)."""
-        total = self._loop_b_total
-        if total <= LOOP_B_ROWS:
-            return self._loop_b[:total].copy()
-        k = total % LOOP_B_ROWS
-        return np.concatenate([self._loop_b[k:], self._loop_b[:k]])
+        return np.asarray(self.stage.results()["loop_b_rows"], dtype=np.int64).reshape(-1, 4)
 
     def stats(self) -> dict[str, Any]:
         js = self.jitter.stats()
-        lc = self.loop_c_ns()
+        res = self.stage.results()
+        lc = np.asarray(res["loop_c_ns"], dtype=np.int64).reshape(-1, 2)
         lat_ms = (lc[:, 1] - lc[:, 0]) / 1e6 if len(lc) else np.zeros(0)
         counters = dict(self.counters)
+        counters.update(res["counters"])  # control_ticks, commands, monitor_interventions
         counters["lost"] = js.lost  # seqs that never arrived (the buffer knows, not a slot)
         counters["kin_received"] = self._kin.received  # handed off by the transport
         counters["kin_overwritten"] = self._kin.overwritten  # the tick fell behind the ring
@@ -880,8 +690,8 @@ class RemoteCore:
             },
             "monitor": {
                 "enabled": self.config.monitor.enabled,
-                "intervening": self.intervening,
-                "counts": dict(self.monitor_counts),
+                "intervening": res["intervening"],
+                "counts": dict(res["monitor_counts"]),
             },
             "arrivals": dict(zip(("seq", "arrival_ns"), self.arrivals.rows(), strict=True)),
             "mismatch": {"enabled": self.config.mismatch.enabled},
@@ -889,15 +699,15 @@ class RemoteCore:
             if self.operator_status is None
             else {"values": dict(self.operator_status.values), "text": self.operator_status.text},
             "ink_points": len(self.ink),
-            "max_command_step_m": self.max_command_step_m,
+            "max_command_step_m": res["max_command_step_m"],
             "loop_c_ms": {
                 "count": len(lat_ms),
                 "mean": float(lat_ms.mean()) if len(lat_ms) else None,
                 "p99": float(np.percentile(lat_ms, 99)) if len(lat_ms) else None,
                 "sample": _spread(lat_ms, SAMPLE_VALUES).tolist(),
             },
-            "loop_b_rows": self.loop_b_rows().tolist(),
-            "controller_hz": 1e9 / self.robot.control_period_ns,
+            "loop_b_rows": np.asarray(res["loop_b_rows"]).tolist(),
+            "controller_hz": res["controller_hz"],
         }
         if self.period_stats is not None:
             s = self.period_stats.summary()
@@ -917,6 +727,6 @@ class RemoteCore:
                     SessionStop(self.config.session, ROLE_REMOTE, "shutdown", self.epoch)
                 )
             )
-        self.robot.close()
-        if self._own_arm:
-            self.arm.close()
+        self.stage.close()
+        if self._own_viz_arm and self._viz_arm is not None:
+            self._viz_arm.close()

@@ -1,0 +1,439 @@
+"""The robot side of the remote: the command pipeline and the robot, at the controller's rate.
+
+One pipeline (spec 02, 03): the released operator sample → :class:`MismatchMapper` (the twin
+poses it carries against the observed real ones; off: the operator's pose) → one Cartesian rate
+limit (``max_speed_m_s``, also the re-anchoring after a hold) → :class:`StateMonitor` on the
+commanded twist → ``robot.command``; then the robot advances (its own IK and joint limits).
+The command stage runs one 1 ms tick before the robot's own controller tick, so the two never
+load the same tick.
+
+:class:`ControlStage` is pure (``now_ns`` in; no clock, no I/O): the remote core calls it in
+its tick (``controller = "inline"``: simulated-clock sessions and the tests), or
+:mod:`remote_daemon.stage_proc` runs it in a process of its own beside the daemon
+(``controller = "process"``, the live default), so the 1 kHz receive/publish path never waits
+for the IK, the monitor or the mismatch query: the same code either way.
+
+Inputs (:class:`StageInput`, the latest wins): the operator sample the jitter buffer released
+(or None), its arrival and release times (loop B), the estimated object poses, and whether any
+hold reason holds. A rising ``holding`` holds the robot; a falling one resumes it with the
+command re-anchored at the held pose. Outputs: the robot's measured state and the marker's
+contact, the monitor's flags and values, the operator seq of the command being executed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from remote_daemon.arm import ArmKinematics
+from remote_daemon.config import RemoteConfig
+from remote_daemon.mismatch import CollisionShape, MismatchMapper, MismatchResult, Pose
+from remote_daemon.monitor import MonitorResult, Obstacle, StateMonitor, StatusCode
+from remote_daemon.observer import Observation
+from remote_daemon.robot import MarkerContact, RobotDriver, RobotState, SimRobot
+from remote_daemon.scene import Scene, SceneConfig
+from shared import quat as qt
+from shared.wire.kinematic import OperatorSample
+from shared.wire.messages import Primitive, TriangleMesh
+
+MS = 1_000_000
+LOOP_B_ROWS = 4096  # ≈ 16 s of 250 Hz control ticks
+
+
+class SceneWorld:
+    """The board's true surface for the simulated marker (robot.ToolWorld)."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        bid = scene.board_id
+        self._half: np.ndarray | None = None
+        if bid is not None:
+            g = scene.objects[bid].geometry
+            if isinstance(g, Primitive) and g.half_extents_m is not None:
+                self._half = np.asarray(g.half_extents_m, dtype=float)
+
+    def board_surface(self, now_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        bid = self.scene.board_id
+        if bid is None or self._half is None:
+            return None
+        pos, quat = self.scene.pose_at(bid, now_ns)
+        return np.asarray(pos), qt.matrix(quat), self._half
+
+
+def collision_shape(geometry: Any) -> CollisionShape | None:
+    """The mismatch algorithm's shape of a wire geometry (None for planes)."""
+    if isinstance(geometry, TriangleMesh):
+        return CollisionShape.mesh(
+            geometry.vertices_array().astype(float), geometry.indices_array()
+        )
+    g: Primitive = geometry
+    if g.shape == "box" and g.half_extents_m is not None:
+        return CollisionShape.box([2.0 * h for h in g.half_extents_m])
+    if g.shape == "sphere" and g.radius_m is not None:
+        return CollisionShape.sphere(g.radius_m)
+    if g.shape == "cylinder" and g.radius_m is not None and g.height_m is not None:
+        return CollisionShape.cylinder(g.radius_m, g.height_m)
+    if g.shape == "capsule" and g.radius_m is not None and g.height_m is not None:
+        return CollisionShape.capsule(g.radius_m, g.height_m)
+    return None
+
+
+def monitor_obstacle(name: str, geometry: Any) -> Obstacle | None:
+    if isinstance(geometry, TriangleMesh):
+        return Obstacle.mesh(
+            name, geometry.vertices_array().astype(float), geometry.indices_array()
+        )
+    g: Primitive = geometry
+    if g.shape == "box" and g.half_extents_m is not None:
+        return Obstacle.box(name, [2.0 * h for h in g.half_extents_m])
+    if g.shape == "sphere" and g.radius_m is not None:
+        return Obstacle.sphere(name, g.radius_m)
+    if g.shape == "cylinder" and g.radius_m is not None and g.height_m is not None:
+        return Obstacle.cylinder(name, g.radius_m, g.height_m)
+    if g.shape == "capsule" and g.radius_m is not None and g.height_m is not None:
+        return Obstacle.capsule(name, g.radius_m, g.height_m)
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class StageInput:
+    """What the network side hands the stage each tick (the latest wins)."""
+
+    op: OperatorSample | None = None
+    op_arrival_ns: int = 0  # the released sample's arrival (remote clock), for loop B
+    op_release_ns: int = 0  # and its release by the jitter buffer
+    observed: dict[int, Observation] = field(default_factory=dict)
+    holding: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class StageOutput:
+    """What the stage hands back each tick (the latest wins)."""
+
+    now_ns: int
+    state: RobotState
+    contact: MarkerContact | None
+    intervening: bool
+    cmd_seq: int  # the operator sample of the command being executed (-1: none yet)
+    monitor_values: dict[str, float]
+    mismatch_shift_m: tuple[float, float, float]
+
+
+class ControlStage:
+    """The command pipeline and the robot (module docstring). ``robot`` defaults to a
+    :class:`SimRobot` on ``scene``."""
+
+    def __init__(self, cfg: RemoteConfig, scene: Scene, robot: RobotDriver | None = None) -> None:
+        self.config = cfg
+        self.scene = scene
+        self.world = SceneWorld(scene)
+        self.robot: RobotDriver = robot or SimRobot(
+            cfg.robot,
+            self.world,
+            tool_speed_limit_m_s=min(cfg.max_speed_m_s, cfg.monitor.max_speed_m_s),
+        )
+        arm = getattr(self.robot, "arm", None)
+        self._own_arm = not isinstance(arm, ArmKinematics)
+        self.arm: ArmKinematics = (
+            arm
+            if isinstance(arm, ArmKinematics)
+            else ArmKinematics(
+                cfg.robot.urdf, cfg.robot.marker.length_m, tool_radius_m=cfg.robot.marker.radius_m
+            )
+        )
+        self.mapper = MismatchMapper(config=cfg.mismatch)
+        self.monitor = StateMonitor(self.arm, cfg.monitor)
+        self.obstacles: dict[int, Obstacle] = {}
+        for oid, s in scene.objects.items():
+            shape = collision_shape(s.geometry)
+            if shape is not None:
+                self.mapper.set_shape(oid, shape)
+            if s.config.obstacle and not s.config.board:
+                obs = monitor_obstacle(s.config.name, s.geometry)
+                if obs is not None:
+                    # placed at its configured pose (moving ones follow the observer)
+                    obs.move(*scene.pose_at(oid, 0))
+                    self.obstacles[oid] = obs
+        self.monitor.set_obstacles(list(self.obstacles.values()))
+        self.input = StageInput()
+        self._holding = False
+        self._next_control_ns: int | None = None
+        self._cmd_pos: np.ndarray | None = None
+        self._cmd_quat: np.ndarray | None = None
+        self.cmd_seq = -1
+        self.intervening = False
+        self.last_monitor: MonitorResult | None = None
+        self.last_mismatch: MismatchResult | None = None
+        self.monitor_counts: Counter[str] = Counter()
+        self.max_command_step_m = 0.0
+        self.counters: dict[str, int] = dict.fromkeys(
+            ("control_ticks", "commands", "monitor_interventions"), 0
+        )
+        self._loop_c = np.zeros((cfg.loop_c_capacity, 2), dtype=np.int64)
+        self._loop_c_n = 0
+        self._loop_c_total = 0
+        self._loop_c_last_true: dict[int, int] = {}
+        # loop B hops of the operator samples the controller applied (first use of each):
+        # (operator send ns on the operator clock, arrival, jitter release, command), remote clock
+        self._loop_b = np.zeros((LOOP_B_ROWS, 4), dtype=np.int64)
+        self._loop_b_total = 0
+        self._loop_b_seq: int | None = None
+
+    @property
+    def control_period_ns(self) -> int:
+        return self.robot.control_period_ns
+
+    def connect(self, now_ns: int) -> None:
+        """Connect the robot; the command stage runs one tick before the robot's controller
+        tick (the robot's schedule starts at connect), so mismatch + monitor and the robot's
+        IK never share a 1 ms tick: the command is 1 ms old when the controller acts on it."""
+        self.robot.connect(now_ns)
+        period = self.robot.control_period_ns
+        self._next_control_ns = now_ns + (period - MS if period > MS else 0)
+
+    def set_input(self, inp: StageInput) -> None:
+        self.input = inp
+        for oid, obs in inp.observed.items():
+            o = self.obstacles.get(oid)
+            if o is not None and self.scene.moving(oid):
+                o.move(obs.position_m, obs.orientation_xyzw)
+
+    def step(self, now_ns: int) -> None:
+        """One 1 ms tick: hold/resume on a change of ``holding``, the command stage when due,
+        then the robot."""
+        if self._next_control_ns is None:
+            self.connect(now_ns)
+        assert self._next_control_ns is not None
+        if self.input.holding != self._holding:
+            self._holding = self.input.holding
+            if self._holding:
+                self.robot.hold(now_ns)
+            elif self.robot.holding:
+                self.robot.resume(now_ns)
+                # re-anchored at the held pose: it moves on no faster than the rate limit
+                st = self.robot.state()
+                self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
+                self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
+        if now_ns >= self._next_control_ns:
+            period = self.robot.control_period_ns
+            self._next_control_ns += period * max(1, (now_ns - self._next_control_ns) // period + 1)
+            self._control(now_ns, period / 1e9)
+        self.robot.update(now_ns)
+
+    # -- what the network side reads every tick -------------------------------------------
+
+    @property
+    def inline(self) -> ControlStage:
+        return self
+
+    def state(self) -> RobotState:
+        return self.robot.state()
+
+    def contact(self) -> MarkerContact | None:
+        return getattr(self.robot, "marker_contact", None)
+
+    def monitor_values(self) -> dict[str, float]:
+        values: dict[str, float] = {}
+        m = self.last_monitor
+        if m is not None:
+            if math.isfinite(m.min_distance_m):
+                values["min_distance_m"] = float(m.min_distance_m)
+            values["abs_det"] = float(m.abs_det)
+            values["speed_scale"] = float(m.speed_scale)
+        return values
+
+    def mismatch_shift_m(self) -> tuple[float, float, float]:
+        if self.last_mismatch is None:
+            return (0.0, 0.0, 0.0)
+        s = self.last_mismatch.shift_m
+        return (float(s[0]), float(s[1]), float(s[2]))
+
+    def reset_max_command_step(self, value: float = 0.0) -> None:
+        self.max_command_step_m = value
+
+    def output(self, now_ns: int) -> StageOutput:
+        """The latest state as one plain record (what the stage's own process hands back)."""
+        return StageOutput(
+            now_ns,
+            self.robot.state(),
+            self.contact(),
+            self.intervening,
+            self.cmd_seq,
+            self.monitor_values(),
+            self.mismatch_shift_m(),
+        )
+
+    def _control(self, now_ns: int, dt_s: float) -> None:
+        c = self.counters
+        c["control_ticks"] += 1
+        inp = self.input
+        op = inp.op
+        if op is None or inp.holding:
+            return
+        cfg = self.config
+        observed = inp.observed
+        # operator orientation → tool orientation
+        tool_q = cfg.tool_orientation_xyzw
+        q_in = qt.mul(op.ee_orientation_xyzw, tool_q) if cfg.follow_orientation else tool_q
+        twin = {o.object_id: Pose(o.position_m, o.orientation_xyzw) for o in op.objects}
+        real: dict[int, Pose] = {}
+        for oid in twin:
+            obs = observed.get(oid)
+            if obs is not None:
+                real[oid] = Pose(obs.position_m, obs.orientation_xyzw)
+        res = self.mapper.target(op.ee_position_m, q_in, twin, real)
+        self.last_mismatch = res
+        # loop C: every 1 ms step of a moving object's true motion since the last
+        # controller use → this controller tick, the first to act on it (so the wait for
+        # the next controller tick counts, as well as the measurement delay)
+        for oid in real:
+            if self.scene.moving(oid):
+                true_ns = observed[oid].true_ns
+                last = self._loop_c_last_true.get(oid, true_ns - 1_000_000)
+                for m in range(max(last + 1_000_000, true_ns - 64_000_000), true_ns + 1, 1_000_000):
+                    self._record_loop_c(m, now_ns)
+                self._loop_c_last_true[oid] = true_ns
+        target = np.asarray(res.position_m, dtype=float)
+        quat = np.asarray(res.orientation_xyzw, dtype=float)
+        # Cartesian rate limit (also the re-anchoring after a hold)
+        st = self.robot.state()
+        if self._cmd_pos is None:
+            self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
+            self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
+        step = target - self._cmd_pos
+        max_step = cfg.max_speed_m_s * dt_s
+        n = math.sqrt(float(step[0]) ** 2 + float(step[1]) ** 2 + float(step[2]) ** 2)
+        if n > max_step:
+            step *= max_step / n
+        cmd = self._cmd_pos + step
+        # state monitor on the commanded twist (the command's own rate over this period)
+        if cfg.monitor.enabled:
+            prev_pos = self._cmd_pos
+            prev_q = self._cmd_quat if self._cmd_quat is not None else quat
+            lin = (cmd - prev_pos) / dt_s
+            ang = np.asarray(qt.relative_rotvec(quat, prev_q)) / dt_s
+            mres = self.monitor.update(st.q, np.concatenate([lin, ang]), dt_s)
+            self.last_monitor = mres
+            acted = [code for code in mres.codes if code is not StatusCode.NO_WARNING]
+            for code in acted:
+                self.monitor_counts[code.name] += 1
+            intervening = bool(acted)
+            if intervening and not self.intervening:
+                c["monitor_interventions"] += 1
+            self.intervening = intervening
+            if intervening:
+                cmd = prev_pos + mres.twist[:3] * dt_s
+                quat = np.array(qt.mul(qt.from_rotvec(mres.twist[3:] * dt_s), prev_q))
+        self.max_command_step_m = max(
+            self.max_command_step_m, float(np.linalg.norm(cmd - self._cmd_pos))
+        )
+        self._cmd_pos = cmd
+        self._cmd_quat = quat
+        self.robot.command(cmd, quat, now_ns)
+        self.cmd_seq = op.seq
+        c["commands"] += 1
+        if op.seq != self._loop_b_seq:
+            self._loop_b_seq = op.seq
+            self._loop_b[self._loop_b_total % LOOP_B_ROWS] = (
+                op.send_ns,
+                inp.op_arrival_ns,
+                inp.op_release_ns,
+                now_ns,
+            )
+            self._loop_b_total += 1
+
+    def _record_loop_c(self, true_ns: int, use_ns: int) -> None:
+        cap = len(self._loop_c)
+        self._loop_c[self._loop_c_total % cap] = (true_ns, use_ns)
+        self._loop_c_total += 1
+        self._loop_c_n = min(self._loop_c_n + 1, cap)
+
+    def loop_c_ns(self) -> np.ndarray:
+        """(n, 2) int64 rows (true-motion ns, controller-use ns), oldest first."""
+        n, cap, total = self._loop_c_n, len(self._loop_c), self._loop_c_total
+        if total <= cap:
+            return self._loop_c[:n].copy()
+        k = total % cap
+        return np.concatenate([self._loop_c[k:], self._loop_c[:k]])
+
+    def loop_b_rows(self) -> np.ndarray:
+        """(n, 4) int64 rows, oldest first: per operator sample the controller applied (its
+        first use), (send ns on the operator's clock, arrival, jitter release, command) on the
+        remote clock."""
+        total = self._loop_b_total
+        if total <= LOOP_B_ROWS:
+            return self._loop_b[:total].copy()
+        k = total % LOOP_B_ROWS
+        return np.concatenate([self._loop_b[k:], self._loop_b[:k]])
+
+    def results(self) -> dict[str, Any]:
+        """Everything the core's stats need from the stage (plain data: it crosses a pipe)."""
+        return {
+            "counters": dict(self.counters),
+            "monitor_counts": dict(self.monitor_counts),
+            "intervening": self.intervening,
+            "max_command_step_m": self.max_command_step_m,
+            "loop_b_rows": self.loop_b_rows(),
+            "loop_c_ns": self.loop_c_ns(),
+            "controller_hz": 1e9 / self.robot.control_period_ns,
+        }
+
+    def close(self) -> None:
+        self.robot.close()
+        if self._own_arm:
+            self.arm.close()
+
+
+class Stage(Protocol):
+    """What the remote core needs of its stage: :class:`ControlStage` in-process, or
+    :class:`remote_daemon.stage_proc.ProcessStage` in a process of its own."""
+
+    intervening: bool
+    cmd_seq: int
+    monitor_counts: Counter[str]
+
+    @property
+    def inline(self) -> ControlStage | None: ...
+
+    @property
+    def control_period_ns(self) -> int: ...
+
+    def connect(self, now_ns: int) -> None: ...
+
+    def set_input(self, inp: StageInput) -> None: ...
+
+    def step(self, now_ns: int) -> None: ...
+
+    def state(self) -> RobotState: ...
+
+    def contact(self) -> MarkerContact | None: ...
+
+    def monitor_values(self) -> dict[str, float]: ...
+
+    def mismatch_shift_m(self) -> tuple[float, float, float]: ...
+
+    def reset_max_command_step(self, value: float = 0.0) -> None: ...
+
+    def results(self) -> dict[str, Any]: ...
+
+    def close(self) -> None: ...
+
+
+def make_stage(
+    cfg: RemoteConfig,
+    scene: Scene,
+    scene_config: SceneConfig | None = None,
+    robot: RobotDriver | None = None,
+) -> Stage:
+    """The stage ``cfg.controller`` asks for: in this process (``"inline"``, or whenever a
+    ``robot`` driver object is given), or in a process of its own (``"process"``: it builds
+    the same scene from ``scene_config`` and a :class:`SimRobot`)."""
+    if cfg.controller == "process" and robot is None:
+        from remote_daemon.stage_proc import ProcessStage
+
+        return ProcessStage(cfg, scene_config)
+    return ControlStage(cfg, scene, robot)
