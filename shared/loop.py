@@ -105,6 +105,9 @@ class DeadlineLoop:
     short sleep is a syscall and a wake-up (about 60 µs each here, whatever was asked): with
     a 200 µs margin an empty loop cost 11.5 % of a core, with 100 µs 6-8 %, its start lateness
     p50 about 30 µs either way (2-core VM under load).
+    In SCHED_FIFO a single sleep ends within tens of µs of its deadline, so the real-time
+    set-up sets ``coarse_margin_ns`` to 0 (no short sleeps: an empty loop 4 % of a core instead
+    of 7 %, period p99 1.03 ms instead of 1.13 ms, measured on the 2-core VM).
     ``on_start`` (optional) runs first on the loop's own thread (e.g. CPU affinity or a
     real-time scheduling class for that thread only); an exception from it stops the loop
     like one from ``step``.
@@ -127,7 +130,7 @@ class DeadlineLoop:
         self.period_ns = period_ns
         self._step = step
         self._clock = clock
-        self._coarse_margin_ns = coarse_margin_ns
+        self.coarse_margin_ns = coarse_margin_ns
         self._fine_sleep_s = fine_sleep_s
         self._max_catchup = max_catchup_periods
         self.stats = stats or PeriodStats()
@@ -164,8 +167,8 @@ class DeadlineLoop:
         clock = self._clock
         now = clock()
         remaining = deadline_ns - now
-        if remaining > self._coarse_margin_ns:
-            time.sleep((remaining - self._coarse_margin_ns) / 1e9)
+        if remaining > self.coarse_margin_ns:
+            time.sleep((remaining - self.coarse_margin_ns) / 1e9)
             now = clock()
         while now < deadline_ns and not self._stop.is_set():
             time.sleep(self._fine_sleep_s)

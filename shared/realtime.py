@@ -90,9 +90,11 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-def loop_thread_setup(rt: RealtimeConfig) -> None:
+def loop_thread_setup(rt: RealtimeConfig) -> bool:
     """Runs on the 1 kHz thread before its first step: the opt-in affinity and SCHED_FIFO
-    (for that thread only). A refusal by the OS is logged, never fatal."""
+    (for that thread, or the whole process). A refusal by the OS is logged, never fatal.
+    Returns whether the thread now runs in SCHED_FIFO."""
+    fifo = False
     if rt.cpu_affinity is not None:
         try:
             os.sched_setaffinity(0, rt.cpu_affinity)
@@ -109,6 +111,7 @@ def loop_thread_setup(rt: RealtimeConfig) -> None:
                     with contextlib.suppress(ProcessLookupError):
                         os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
                         others += 1
+            fifo = True
             log.info(
                 "1 kHz thread in SCHED_FIFO, priority %d%s",
                 rt.sched_fifo_priority,
@@ -123,6 +126,7 @@ def loop_thread_setup(rt: RealtimeConfig) -> None:
                 rt.sched_fifo_priority,
                 err,
             )
+    return fifo
 
 
 @contextlib.contextmanager

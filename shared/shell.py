@@ -93,7 +93,12 @@ async def serve(
     try:
         sink = VizSink(viz, session, recording_name=f"teleop {session} ({role})")
         core = make_core(transport, sink)
-        loop_ = DeadlineLoop(1_000_000, core.tick, on_start=lambda: loop_thread_setup(realtime))
+
+        def on_start() -> None:
+            if loop_thread_setup(realtime):
+                loop_.coarse_margin_ns = 0  # a FIFO sleep ends on time: no short sleeps
+
+        loop_ = DeadlineLoop(1_000_000, core.tick, on_start=on_start)
         core.period_stats = loop_.stats
         with interpreter_tuning(realtime):
             await run_loop(role, session, loop_, duration_s=duration_s, ready=ready)
