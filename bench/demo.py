@@ -361,6 +361,8 @@ def conclude(
         "passed": code == 0,
     }
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
+    for who, lines in (("remote", res.remote_log), ("operator", res.operator_log)):
+        (out_dir / f"{who}.log").write_text("".join(f"{line}\n" for line in lines))
     console.rule("summary")
     sched = getattr(res, "scheduling", None) or {}
     sched_line = "scheduling: " + ", ".join(f"{k} {v}" for k, v in sched.items())

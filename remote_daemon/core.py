@@ -153,6 +153,14 @@ class RemoteCore:
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
         self.ink = InkRecorder()
         self.viz = viz if viz is not None and viz.enabled else None
+        if self._viz_arm is None and self.viz is not None:
+            # the stage runs in its own process: an arm model here, for the view only (built
+            # now: loading it takes ~100 ms, far too long for a tick)
+            rc = cfg.robot
+            self._viz_arm = ArmKinematics(
+                rc.urdf, rc.marker.length_m, tool_radius_m=rc.marker.radius_m
+            )
+            self._own_viz_arm = True
         self._viz_pen_down = False
         self.period_stats: PeriodStats | None = None  # set by the shell
         self.epoch = cfg.epoch if cfg.epoch is not None else secrets.randbits(62)
@@ -610,12 +618,7 @@ class RemoteCore:
             )
         st = self.stage.state()
         arm = self._viz_arm
-        if arm is None:  # the stage runs in its own process: an arm model here for the view
-            cfg = self.config.robot
-            arm = self._viz_arm = ArmKinematics(
-                cfg.urdf, cfg.marker.length_m, tool_radius_m=cfg.marker.radius_m
-            )
-            self._own_viz_arm = True
+        assert arm is not None
         links = [tuple(arm.link_pose(st.q, j)[0]) for j in arm.moving_links]
         viz.robot(DOMAIN, [(0.0, 0.0, 0.0), *links, tuple(st.tool_position_m)], now_ns)  # type: ignore[list-item]
         viz.point("remote/tool", st.tool_position_m, now_ns)

@@ -36,6 +36,10 @@ async def run(cfg: RemoteConfig, *, ready: asyncio.Event | None = None) -> Remot
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.INFO, format="teleop-remote: %(message)s")
     scene = load_scene(cfg.scene_file or DEFAULT_SCENE)  # a bad scene fails before Zenoh opens
+    if "controller" not in cfg.model_fields_set:
+        # the daemon's default: the command pipeline and the robot in a process of their
+        # own, so the 1 kHz receive/publish path never waits for them (remote_daemon.stage_proc)
+        cfg = cfg.model_copy(update={"controller": "process"})
     return await serve(
         "remote",
         cfg.session,

@@ -1,0 +1,96 @@
+"""The command pipeline and robot in their own process (remote_daemon.stage_proc): the
+latest-value slots, and a real stage process driven like the daemon drives it."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from remote_daemon.config import RemoteConfig
+from remote_daemon.stage import StageInput
+from remote_daemon.stage_proc import ProcessStage, Slot
+from shared.errors import DeviceError
+from shared.wire.kinematic import OperatorSample
+
+MS = 1_000_000
+
+
+def test_slot_latest_value_semantics(tmp_path: Path) -> None:
+    w = Slot(tmp_path / "s", 4096, create=True)
+    r = Slot(tmp_path / "s", 4096, create=False)
+    assert r.read() is None  # nothing written yet
+    w.write({"a": 1})
+    w.write({"a": 2})  # the latest wins: nothing queues
+    assert r.read() == {"a": 2}
+    assert r.read() is None  # nothing new
+    # a write in progress (odd sequence number) is never read
+    import struct
+
+    seq = struct.unpack_from("<Q", w._map, 0)[0]
+    struct.pack_into("<Q", w._map, 0, seq + 1)
+    assert r.read() is None
+    struct.pack_into("<Q", w._map, 0, seq + 2)
+    assert r.read() == {"a": 2}  # whole again (same payload, new sequence number)
+    with pytest.raises(ValueError, match="slot"):
+        w.write(b"x" * 5000)
+    w.close()
+    r.close()
+
+
+def _sample(seq: int, now_ns: int, pos: tuple[float, float, float]) -> OperatorSample:
+    return OperatorSample(
+        1, seq, now_ns, pos, (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), engaged=True
+    )
+
+
+def _drive(stage: ProcessStage, n_ms: int, pos: tuple[float, float, float], seq0: int = 0) -> int:
+    t0 = time.monotonic_ns()
+    for k in range(n_ms):
+        now = time.monotonic_ns()
+        stage.set_input(StageInput(_sample(seq0 + k, now, pos), now, now, {}, False))
+        stage.step(now)
+        time.sleep(max(0.0, (t0 + (k + 1) * MS - time.monotonic_ns()) / 1e9))
+    return seq0 + n_ms
+
+
+@pytest.mark.integration
+def test_a_stage_process_follows_holds_when_its_daemon_stalls_and_stops() -> None:
+    cfg = RemoteConfig(session="stage", controller="process", realtime={"sched_fifo_priority": 0})
+    stage = ProcessStage(cfg, None)
+    try:
+        start = np.array(stage.state().tool_position_m)
+        target = (0.40, 0.05, 0.25)
+        stage.connect(time.monotonic_ns())
+        seq = _drive(stage, 1500, target)
+        pos = np.array(stage.state().tool_position_m)
+        assert np.linalg.norm(pos - np.array(target)) < np.linalg.norm(start - np.array(target))
+        assert np.linalg.norm(pos - np.array(target)) < 0.01
+        # the daemon stalls (no input for 300 ms): the stage holds the robot by itself
+        time.sleep(0.3)
+        out = stage._out.read()
+        assert out is not None and out["output"].state.holding
+        _drive(stage, 200, target, seq)
+        assert not stage.state().holding  # inputs again: it follows again
+        res = stage.results()
+        assert res["counters"]["commands"] > 300 and len(res["loop_b_rows"]) > 300
+    finally:
+        stage.close()
+    assert stage._proc.poll() == 0  # a clean exit
+
+
+@pytest.mark.integration
+def test_a_dead_stage_process_stops_the_daemons_loop() -> None:
+    cfg = RemoteConfig(session="stage", controller="process", realtime={"sched_fifo_priority": 0})
+    stage = ProcessStage(cfg, None)
+    try:
+        stage.connect(time.monotonic_ns())
+        _drive(stage, 50, (0.40, 0.0, 0.25))
+        stage._proc.kill()
+        stage._proc.wait(5.0)
+        with pytest.raises(DeviceError, match="robot controller process died"):
+            _drive(stage, 50, (0.40, 0.0, 0.25))
+    finally:
+        stage.close()
