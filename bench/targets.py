@@ -250,7 +250,15 @@ def _late_lost_pct(stats: Mapping[str, Any]) -> float | None:
 
 
 def _target_delay_ms(stats: Mapping[str, Any]) -> float | None:
+    """The jitter buffer's typical target over the run (its median; older stats JSONs have
+    only the value at the end, which an adaptive target can leave far from the typical)."""
     js = stats.get("jitter") or {}
+    ms = finite(js.get("target_delay_p50_ms"))
+    if ms is not None:
+        return ms
+    ns = finite(js.get("target_delay_p50_ns"))
+    if ns:
+        return ns / 1e6
     ms = finite(js.get("target_delay_ms"))
     if ms is not None:
         return ms

@@ -673,6 +673,7 @@ class RemoteCore:
             "jitter": {
                 "depth": js.depth,
                 "target_delay_ms": js.target_delay_ns / 1e6,
+                "target_delay_p50_ms": js.target_delay_p50_ns / 1e6,
                 "effective_delay_ms": js.effective_delay_ns / 1e6,
                 "released": js.released,
                 "concealed": js.concealed,

@@ -88,6 +88,8 @@ from shared.config import Frozen
 T = TypeVar("T")
 
 SEQ_MODULUS = 1 << 32
+TARGET_SAMPLE_SLOTS = 100  # the target is sampled every 100 slots (0.1 s at 1 kHz) ...
+TARGET_HISTORY = 36_000  # ... over the last hour, for its median (JitterStats)
 _HALF = SEQ_MODULUS // 2
 _NS_PER_MS = 1_000_000
 
@@ -207,6 +209,9 @@ class JitterStats:
     stretched: int  # slots inserted to grow the delay
     resyncs: int
     idle: int = 0  # concealment slots no missing seq accounts for (sender sent nothing)
+    # the median of the target over the run (sampled every TARGET_SAMPLE_SLOTS slots): what
+    # the buffer added typically, beside the current value (an adaptive target moves)
+    target_delay_p50_ns: int = 0
 
 
 @dataclass(slots=True)
@@ -305,6 +310,8 @@ class JitterBuffer(Generic[T]):
         self._released = self._concealed = self._lost = self._late = 0
         self._duplicate = self._reordered = self._too_old = self._too_new = 0
         self._skipped = self._stretched = self._resyncs = self._idle = 0
+        self._slots = 0
+        self._target_hist: deque[int] = deque(maxlen=TARGET_HISTORY)
         self._clear_stream()
 
     # ------------------------------------------------------------------ state
@@ -375,7 +382,9 @@ class JitterBuffer(Generic[T]):
         return self._next_slot_ns
 
     def stats(self) -> JitterStats:
+        hist = sorted(self._target_hist)
         return JitterStats(
+            target_delay_p50_ns=hist[len(hist) // 2] if hist else self.target_delay_ns,
             depth=self.depth,
             target_delay_ns=self.target_delay_ns,
             effective_delay_ns=self.effective_delay_ns,
@@ -521,6 +530,9 @@ class JitterBuffer(Generic[T]):
         slot_ns = self._next_slot_ns
         self._next_slot_ns += self._period
         self._slots_since_adjust += 1
+        self._slots += 1
+        if self._slots % TARGET_SAMPLE_SLOTS == 0:
+            self._target_hist.append(self.target_delay_ns)
         change = 0
         shrink = False
         if self._slots_since_adjust >= self.config.adjust_interval_periods:

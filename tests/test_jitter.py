@@ -559,3 +559,18 @@ def test_no_single_injected_sample_stalls_playout_for_long(
     gaps = np.diff(np.asarray(played))
     assert int(gaps.max()) <= 1000 + 10
     assert jb.depth < 1100
+
+
+def test_the_median_target_over_the_run_is_reported_beside_the_current_one() -> None:
+    """Loop B's physical parts use the buffer's typical target: an adaptive target that
+    shrank at the end of a run would otherwise understate them."""
+    from shared.jitter import JitterBuffer, JitterConfig
+
+    jb: JitterBuffer[int] = JitterBuffer(JitterConfig(mode="fixed", fixed_delay_ms=4.0))
+    for k in range(1000):
+        t = k * 1_000_000
+        jb.push(k, t, t + 1_000_000, k)
+        while jb.pop(t) is not None:
+            pass
+    st = jb.stats()
+    assert st.target_delay_p50_ns == st.target_delay_ns == 4_000_000
