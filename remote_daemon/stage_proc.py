@@ -10,7 +10,8 @@ sessions run inline — on its own 1 kHz loop and its own GIL, like a robot's co
 beside the teleoperation host.
 
 Hand-off: two latest-value slots in a shared file mapping (``/dev/shm``), one per direction,
-each a sequence lock around one pickled record: the daemon writes its :class:`StageInput`
+each a sequence lock around one record of plain tuples (``marshal``: about 4 µs a side per
+tick, where pickled dataclasses cost 27 µs): the daemon writes its :class:`StageInput`
 every tick, the stage process its :class:`StageOutput` every tick; neither side ever waits for
 or queues behind the other (an unchanged sequence number means "nothing new"; a torn read is
 retried at the next tick). A third slot carries the stage's results (loop rows, counts) when
@@ -27,6 +28,7 @@ from __future__ import annotations
 import gc
 import json
 import logging
+import marshal
 import mmap
 import os
 import pickle
@@ -40,11 +42,15 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from remote_daemon.config import RemoteConfig
+from remote_daemon.observer import Observation
 from remote_daemon.robot import MarkerContact, RobotState
 from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
 from remote_daemon.stage import ControlStage, StageInput, StageOutput
 from shared.errors import DeviceError
+from shared.wire.kinematic import ObjectState, OperatorSample
 
 log = logging.getLogger(__name__)
 
@@ -59,11 +65,115 @@ READY_TIMEOUT_S = 60.0
 RESULTS_TIMEOUT_S = 10.0
 
 
-class Slot:
-    """One latest-value record in a shared mapping, behind a sequence lock (one writer)."""
+def _pickle_dumps(obj: Any) -> bytes:
+    return pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
 
-    def __init__(self, path: Path, size: int, *, create: bool) -> None:
+
+def pack_input(
+    gen: int, now_ns: int, connect_ns: int | None, stats_req: int, inp: StageInput | None
+) -> tuple[Any, ...]:
+    """A :class:`StageInput` (and the hand-off's own fields) as plain tuples."""
+    if inp is None:
+        return (gen, now_ns, connect_ns, stats_req, None)
+    op = inp.op
+    opt = None
+    if op is not None:
+        opt = (
+            op.seq,
+            op.send_ns,
+            tuple(op.ee_position_m),
+            tuple(op.ee_orientation_xyzw),
+            op.engaged,
+            tuple(
+                (o.object_id, tuple(o.position_m), tuple(o.orientation_xyzw)) for o in op.objects
+            ),
+        )
+    obs = tuple(
+        (oid, tuple(o.position_m), tuple(o.orientation_xyzw), o.true_ns)
+        for oid, o in inp.observed.items()
+    )
+    return (
+        gen,
+        now_ns,
+        connect_ns,
+        stats_req,
+        (opt, inp.op_arrival_ns, inp.op_release_ns, obs, inp.holding),
+    )
+
+
+def unpack_input(t: tuple[Any, ...]) -> StageInput | None:
+    if t is None:
+        return None
+    opt, arrival, release, obs, holding = t
+    op = None
+    if opt is not None:
+        seq, send, pos, quat, engaged, objs = opt
+        op = OperatorSample(
+            0,
+            seq,
+            send,
+            pos,
+            quat,
+            (0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0),
+            engaged=engaged,
+            objects=tuple(ObjectState(i, 0, p, q) for i, p, q in objs),
+        )
+    observed = {i: Observation(p, q, (0.0, 0.0, 0.0), tn) for i, p, q, tn in obs}
+    return StageInput(op, arrival, release, observed, holding)
+
+
+def pack_output(out: StageOutput) -> tuple[Any, ...]:
+    st, c = out.state, out.contact
+    state = (
+        st.now_ns,
+        tuple(float(x) for x in st.q),
+        tuple(st.tool_position_m),
+        tuple(st.tool_orientation_xyzw),
+        tuple(st.tool_velocity_m_s),
+        tuple(st.force_n),
+        tuple(st.torque_nm),
+        st.holding,
+        st.in_contact,
+    )
+    contact = None
+    if c is not None:
+        contact = (
+            c.in_contact,
+            c.compression_m,
+            tuple(c.force_n),
+            tuple(c.tip_world_m),
+            tuple(c.tip_board_m),
+            c.bottomed_out,
+        )
+    return (
+        out.now_ns,
+        state,
+        contact,
+        out.intervening,
+        out.cmd_seq,
+        dict(out.monitor_values),
+        tuple(out.mismatch_shift_m),
+        dict(out.monitor_counts),
+    )
+
+
+def unpack_output(t: tuple[Any, ...]) -> StageOutput:
+    now, st, c, intervening, cmd_seq, values, shift, counts = t
+    state = RobotState(st[0], np.asarray(st[1]), *st[2:])
+    contact = None if c is None else MarkerContact(*c)
+    return StageOutput(now, state, contact, intervening, cmd_seq, values, shift, counts)
+
+
+class Slot:
+    """One latest-value record in a shared mapping, behind a sequence lock (one writer).
+    ``plain``: the record is plain data (tuples, numbers, strings, dicts) sent with
+    ``marshal``; otherwise ``pickle`` (numpy arrays)."""
+
+    def __init__(self, path: Path, size: int, *, create: bool, plain: bool = False) -> None:
         self.path = path
+        self._dumps: Any = marshal.dumps if plain else _pickle_dumps
+        self._loads: Any = marshal.loads if plain else pickle.loads
         flags = os.O_RDWR | (os.O_CREAT | os.O_TRUNC if create else 0)
         fd = os.open(path, flags, 0o600)
         try:
@@ -76,7 +186,7 @@ class Slot:
         self._seq = 0  # writer: the last sequence written; reader: the last one read
 
     def write(self, obj: Any) -> None:
-        data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+        data = self._dumps(obj)
         if len(data) > self._cap:
             raise ValueError(f"{self.path.name}: record of {len(data)} B > slot {self._cap} B")
         m = self._map
@@ -100,7 +210,7 @@ class Slot:
         if _SEQ.unpack_from(m, 0)[0] != seq:
             return None  # overwritten while copying: the next tick reads the newer one
         self._seq = seq
-        return pickle.loads(data)
+        return self._loads(data)
 
     def close(self) -> None:
         self._map.close()
@@ -117,8 +227,9 @@ class ProcessStage:
 
     def __init__(self, cfg: RemoteConfig, scene_config: SceneConfig | None) -> None:
         self._dir = Path(tempfile.mkdtemp(prefix="teleop-stage-", dir=_shm_dir()))
-        self._in = Slot(self._dir / "in", IN_BYTES, create=True)
-        self._out = Slot(self._dir / "out", OUT_BYTES, create=True)
+        self._in = Slot(self._dir / "in", IN_BYTES, create=True, plain=True)
+        self._out = Slot(self._dir / "out", OUT_BYTES, create=True, plain=True)
+        self._ready = Slot(self._dir / "ready", OUT_BYTES, create=True)
         self._res = Slot(self._dir / "results", RESULTS_BYTES, create=True)
         spec = {
             "config": json.loads(cfg.model_dump_json()),
@@ -141,7 +252,7 @@ class ProcessStage:
         deadline = time.monotonic() + READY_TIMEOUT_S
         ready = None
         while ready is None:
-            ready = self._out.read()
+            ready = self._ready.read()
             if ready is not None:
                 break
             if self._proc.poll() is not None:
@@ -178,10 +289,12 @@ class ProcessStage:
 
     def step(self, now_ns: int) -> None:
         self._gen += 1
-        self._in.write((self._gen, now_ns, self._connect_ns, self._stats_req, self._input))
+        self._in.write(
+            pack_input(self._gen, now_ns, self._connect_ns, self._stats_req, self._input)
+        )
         out = self._out.read()
         if out is not None:
-            self._last = out["output"]
+            self._last = unpack_output(out)
         else:
             self.stale_ticks += 1
             if self._proc.poll() is not None:
@@ -211,7 +324,7 @@ class ProcessStage:
         if self._proc.poll() is None:
             self._stats_req += 1
             self._gen += 1
-            self._in.write((self._gen, 0, self._connect_ns, self._stats_req, self._input))
+            self._in.write(pack_input(self._gen, 0, self._connect_ns, self._stats_req, self._input))
             deadline = time.monotonic() + RESULTS_TIMEOUT_S
             while time.monotonic() < deadline and self._proc.poll() is None:
                 got = self._res.read()
@@ -230,7 +343,7 @@ class ProcessStage:
         if self._proc.poll() is None:
             self._gen += 1
             with _suppress():
-                self._in.write((self._gen, -1, self._connect_ns, self._stats_req, None))  # stop
+                self._in.write(pack_input(self._gen, -1, self._connect_ns, self._stats_req, None))
             try:
                 self._proc.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
@@ -239,17 +352,15 @@ class ProcessStage:
                     self._proc.wait(timeout=5.0)
                 except subprocess.TimeoutExpired:
                     self._proc.kill()
-        for slot in (self._in, self._out, self._res):
+        for slot in (self._in, self._out, self._ready, self._res):
             slot.close()
-        for name in ("in", "out", "results", "spec.json"):
+        for name in ("in", "out", "ready", "results", "spec.json"):
             (self._dir / name).unlink(missing_ok=True)
         with _suppress():
             self._dir.rmdir()
 
 
 def _empty_results(control_period_ns: int) -> dict[str, Any]:
-    import numpy as np
-
     return {
         "counters": {"control_ticks": 0, "commands": 0, "monitor_interventions": 0},
         "monitor_counts": {},
@@ -292,8 +403,9 @@ class _Runner:
         self.scene = Scene(scene_cfg)
         self.stage = ControlStage(cfg, self.scene)
         d = Path(spec["dir"])
-        self._in = Slot(d / "in", IN_BYTES, create=False)
-        self._out = Slot(d / "out", OUT_BYTES, create=False)
+        self._in = Slot(d / "in", IN_BYTES, create=False, plain=True)
+        self._out = Slot(d / "out", OUT_BYTES, create=False, plain=True)
+        self._ready = Slot(d / "ready", OUT_BYTES, create=False)
         self._res = Slot(d / "results", RESULTS_BYTES, create=False)
         self._ppid = os.getppid()
         self._connected = False
@@ -306,7 +418,7 @@ class _Runner:
 
     def ready(self) -> None:
         now = time.monotonic_ns()
-        self._out.write(
+        self._ready.write(
             {
                 "control_period_ns": self.stage.control_period_ns,
                 "output": self.stage.output(now),
@@ -317,7 +429,8 @@ class _Runner:
         self._ticks += 1
         msg = self._in.read()
         if msg is not None:
-            _gen, parent_now, connect_ns, stats_req, inp = msg
+            _gen, parent_now, connect_ns, stats_req, packed = msg
+            inp = unpack_input(packed)
             if parent_now == -1:
                 self.stop = True
                 return
@@ -349,8 +462,7 @@ class _Runner:
             if stale:
                 log.warning("no input from the daemon for %d ms: robot holding", INPUT_STALE_MS)
         self.stage.step(now_ns)
-        out = self.stage.output(now_ns)
-        self._out.write({"output": out})
+        self._out.write(pack_output(self.stage.output(now_ns)))
         if self._ticks % 100 == 0 and os.getppid() != self._ppid:
             log.warning("the daemon is gone: robot holding, controller exiting")
             self.stop = True

@@ -11,7 +11,7 @@ import pytest
 
 from remote_daemon.config import RemoteConfig
 from remote_daemon.stage import StageInput
-from remote_daemon.stage_proc import ProcessStage, Slot
+from remote_daemon.stage_proc import ProcessStage, Slot, unpack_output
 from shared.errors import DeviceError
 from shared.wire.kinematic import OperatorSample
 
@@ -71,7 +71,7 @@ def test_a_stage_process_follows_holds_when_its_daemon_stalls_and_stops() -> Non
         # the daemon stalls (no input for 300 ms): the stage holds the robot by itself
         time.sleep(0.3)
         out = stage._out.read()
-        assert out is not None and out["output"].state.holding
+        assert out is not None and unpack_output(out).state.holding
         _drive(stage, 200, target, seq)
         assert not stage.state().holding  # inputs again: it follows again
         res = stage.results()
@@ -94,3 +94,51 @@ def test_a_dead_stage_process_stops_the_daemons_loop() -> None:
             _drive(stage, 50, (0.40, 0.0, 0.25))
     finally:
         stage.close()
+
+
+def test_the_hand_off_keeps_what_the_stage_and_the_core_use() -> None:
+    from remote_daemon.observer import Observation
+    from remote_daemon.robot import MarkerContact, RobotState
+    from remote_daemon.stage import StageOutput
+    from remote_daemon.stage_proc import pack_input, pack_output, unpack_input
+    from shared.wire.kinematic import ObjectState
+
+    op = OperatorSample(
+        7,
+        42,
+        123,
+        (0.4, 0.01, 0.25),
+        (0.0, 0.0, 0.0, 1.0),
+        (0.0, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        engaged=True,
+        objects=(ObjectState(2, 3, (0.35, 0.0, 0.05), (0.0, 0.0, 0.0, 1.0)),),
+    )
+    obs = {2: Observation((0.36, 0.0, 0.05), (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 99)}
+    gen, now, connect, req, packed = pack_input(1, 5, 3, 0, StageInput(op, 10, 11, obs, True))
+    assert (gen, now, connect, req) == (1, 5, 3, 0)
+    back = unpack_input(packed)
+    assert (
+        back is not None and back.holding and (back.op_arrival_ns, back.op_release_ns) == (10, 11)
+    )
+    assert back.op is not None and back.op.seq == 42 and back.op.send_ns == 123
+    assert back.op.ee_position_m == op.ee_position_m and back.op.engaged
+    assert [(o.object_id, o.position_m) for o in back.op.objects] == [(2, (0.35, 0.0, 0.05))]
+    assert back.observed[2].position_m == (0.36, 0.0, 0.05) and back.observed[2].true_ns == 99
+    st = RobotState(
+        5,
+        np.arange(7.0),
+        (0.4, 0.0, 0.2),
+        (0.0, 1.0, 0.0, 0.0),
+        (0.1, 0.0, 0.0),
+        (0, 0, 2.0),
+        (0, 0, 0.0),
+        False,
+        True,
+    )
+    c = MarkerContact(True, 0.002, (0, 0, 2.0), (0.4, 0, 0.05), (0.01, 0.02, 0.0))
+    out = StageOutput(5, st, c, True, 41, {"abs_det": 0.1}, (0.001, 0.0, 0.0), {"SPEED_LIMITED": 3})
+    got = unpack_output(pack_output(out))
+    assert got.state.tool_position_m == st.tool_position_m and got.state.in_contact
+    np.testing.assert_array_equal(got.state.q, st.q)
+    assert got.contact == c and got.cmd_seq == 41 and got.monitor_counts == {"SPEED_LIMITED": 3}
