@@ -121,6 +121,13 @@ class LinkInfo:
         return self.src.split("/", 1)[0]
 
 
+#: the connecting side's reconnection (zenoh 1.10 keys, defaults 1000 / 4000 / 2): an attempt
+#: at most every 0.5 s, so a session lost to a long outage is back within ~0.5 s of the link
+RECONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}
+#: a connection's handshake given up after this (zenoh's default 10 000 ms), then retried
+OPEN_TIMEOUT_MS = 2000
+
+
 def zenoh_config_entries(cfg: ZenohConfig, password: str | None = None) -> list[tuple[str, str]]:
     """The ``(path, json5 value)`` pairs our config implies, in the order they are applied.
 
@@ -150,6 +157,13 @@ def zenoh_config_entries(cfg: ZenohConfig, password: str | None = None) -> list[
         entries.append(("scouting/multicast/enabled", json.dumps(multicast)))
     if has_endpoints:
         entries.append(("scouting/gossip/enabled", "false"))
+    if cfg.connect:
+        # after an outage longer than the lease (10 s, kept: a shorter one closes the
+        # transport on shorter cuts) the connecting side re-opens it; zenoh's retry backs off
+        # 1 → 2 → 4 s and a handshake stuck on a dead link waits open_timeout (10 s), so
+        # the session came back up to ~1 s after the link (measured with a 60 s cut)
+        entries.append(("connect/retry", json.dumps(RECONNECT_RETRY)))
+        entries.append(("transport/unicast/open_timeout", json.dumps(OPEN_TIMEOUT_MS)))
     if cfg.security is not None:
         entries += security_entries(cfg.security, password)
     return entries

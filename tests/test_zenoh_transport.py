@@ -36,6 +36,21 @@ def test_endpoints_switch_scouting_off_and_set_max_links() -> None:
     assert entries["listen/endpoints"] == "[]"  # not zenoh's default tcp/[::]:0
 
 
+def test_connecting_side_reconnects_fast_after_a_long_outage() -> None:
+    import zenoh
+
+    entries = dict(zenoh_config_entries(ZenohConfig(connect=("tcp/127.0.0.1:9000",))))
+    retry = json.loads(entries["connect/retry"])
+    assert retry["period_max_ms"] <= 500  # zenoh's default backs off to 4 s
+    assert int(entries["transport/unicast/open_timeout"]) < 10_000
+    zcfg = zenoh.Config()  # the keys exist in the installed zenoh
+    for key, value in entries.items():
+        zcfg.insert_json5(key, value)
+    assert json.loads(zcfg.get_json("connect/retry"))["period_init_ms"] == retry["period_init_ms"]
+    listen_only = dict(zenoh_config_entries(ZenohConfig(listen=("tcp/127.0.0.1:9000",))))
+    assert "connect/retry" not in listen_only
+
+
 def test_no_endpoints_keeps_zenoh_scouting_defaults() -> None:
     entries = dict(zenoh_config_entries(ZenohConfig(mode="client")))
     assert entries["mode"] == '"client"'
