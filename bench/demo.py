@@ -212,6 +212,7 @@ def demo_options(
     seed: int = 1,
     viz_rrd: bool = True,
     sched_fifo_priority: int | None = DEFAULT_FIFO_PRIORITY,
+    controller: str | None = None,
 ) -> Any:
     """The demo's :class:`bench.live.LiveOptions` (also what ``teleop-bench profile`` runs)."""
     from bench.drawing import BoardMotion
@@ -231,6 +232,7 @@ def demo_options(
         session="demo",
         viz_rrd=viz_rrd,
         sched_fifo_priority=sched_fifo_priority,
+        remote_args=() if controller is None else ("--controller", controller),
     )
 
 
@@ -429,6 +431,13 @@ def register(app: typer.Typer) -> None:
                 "a warning); 0: the normal class",
             ),
         ] = DEFAULT_FIFO_PRIORITY,
+        controller: Annotated[
+            str | None,
+            typer.Option(
+                help="teleop-remote --controller: process (its default) or inline (the command "
+                "pipeline and robot in the daemon's own tick)"
+            ),
+        ] = None,
         out: Annotated[
             Path | None, typer.Option(help="output directory (default runs/demo-<timestamp>)")
         ] = None,
@@ -455,6 +464,7 @@ def register(app: typer.Typer) -> None:
             duration_s=duration_s,
             seed=seed,
             sched_fifo_priority=sched_fifo,
+            controller=controller,
         )
         console.print(
             f"[bold]teleop demo[/]: remote + teleop-netem ({profile}"

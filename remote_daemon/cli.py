@@ -89,6 +89,14 @@ def run(
     no_monitor: Annotated[
         bool, typer.Option("--no-monitor", help="Switch the state monitor off.")
     ] = False,
+    controller: Annotated[
+        str | None,
+        typer.Option(
+            "--controller",
+            help="Where the command pipeline and the simulated robot run: process (default: "
+            "their own process beside the daemon) or inline (in the daemon's 1 kHz tick).",
+        ),
+    ] = None,
     viz: VizOpt = None,
     viz_address: VizAddressOpt = None,
     viz_rrd: VizRrdOpt = None,
@@ -108,6 +116,7 @@ def run(
         ("monitor.enabled", False if no_monitor else None),
         ("observer.measurement_delay_ms", measurement_delay_ms),
         ("robot.controller_hz", controller_hz),
+        ("controller", controller),
     ):
         if value is not None:
             overrides[key] = value
