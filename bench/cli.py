@@ -24,6 +24,7 @@ SUITES: tuple[str, ...] = (
     "demo",
     "profile",
     "ticks",
+    "faults",
 )
 
 app = typer.Typer(

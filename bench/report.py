@@ -50,6 +50,8 @@ REPORT_SUITES: dict[str, list[str]] = {
     "rerun": [],
     "operator": [],
     "ticks": [],
+    # issue 12, build 7: link cuts, daemon kills, a second operator, 10^6 fuzz messages
+    "faults": [],
 }
 
 # suite -> the teleop-bench command that produces it (default: the suite's own name)
@@ -57,6 +59,13 @@ SUITE_COMMANDS: dict[str, str] = {"drawing-live": "drawing"}
 
 TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
     # suite: (metric, comparison, bound, what) — checked and printed, never hidden
+    "faults": [
+        ("crashes", "<=", 0.0, "no daemon died in any case"),
+        ("displacement_max_mm", "<=", 0.0, "no fault moved the held robot"),
+        ("cut_hold_max_ms", "<=", 101.0, "hold ≤ watchdog timeout + 1 period after a cut"),
+        ("cut_resume_max_ms", "<=", 1000.0, "both daemons back ≤ 1 s after each link cut"),
+        ("cut_disagree_max_ms", "<=", 1000.0, "the daemons never disagree > 1 s after a cut"),
+    ],
     "netem": [
         ("ideal_added_p50_us", "<=", 100.0, "proxy adds ≤ 100 µs p50 (ideal)"),
         ("ideal_added_p99_us", "<=", 500.0, "proxy adds ≤ 500 µs p99 (ideal)"),
@@ -520,6 +529,11 @@ def _custom_section(
         return markdown_lines(result)
     if suite == "monitor":
         return monitor_lines(result)
+    if suite == "faults":
+        from bench.faults import markdown_lines as faults_lines
+
+        checks = _check(result.get("metrics", {}), suite)
+        return [*(["Targets:", "", *checks, ""] if checks else []), *faults_lines(dict(result))]
     return None
 
 
