@@ -113,6 +113,12 @@ def summary_lines(res: Any, score: dict[str, float], loops: dict[str, float]) ->
         f"  false contact {_fmt(score.get('false_contact_mm'), ' mm', 1)}, lost contact "
         f"{_fmt(score.get('lost_contact_mm'), ' mm', 1)}, force mean/peak "
         f"{_fmt(score.get('force_mean_n'), ' N')} / {_fmt(score.get('force_peak_n'), ' N')}",
+        f"  paired with the virtual ink of the same operator sample: mean "
+        f"{_fmt(score.get('paired_mean_error_mm'), ' mm', 3)}, p95 "
+        f"{_fmt(score.get('paired_p95_error_mm'), ' mm', 3)} (along the stroke "
+        f"{_fmt(score.get('along_mean_abs_mm'), ' mm', 3)}, across "
+        f"{_fmt(score.get('across_mean_abs_mm'), ' mm', 3)}; "
+        f"{_fmt(score.get('paired_pct'), ' %', 1)} of points paired)",
         f"  ink points: real {len(res.real_xy)}, virtual {len(res.virtual_xy)}",
         "loop latencies (p50 / p95 / p99):",
     ]
@@ -331,7 +337,14 @@ def conclude(
 
     cond = Condition(side_m=opts.side_m, drawing_speed_m_s=opts.drawing_speed_m_s)
     pattern = pattern_polyline(cond)
-    score = score_drawing(res.real_xy, res.virtual_xy, pattern, res.real_force_n).as_dict()
+    score = score_drawing(
+        res.real_xy,
+        res.virtual_xy,
+        pattern,
+        res.real_force_n,
+        real_seq=getattr(res, "real_seq", None),
+        virtual_seq=getattr(res, "virtual_seq", None),
+    ).as_dict()
     loops, _rows = analyse(res.operator_stats, res.remote_stats)
     cpu_pct = {k: v.get("cpu_pct") for k, v in cpu.items()}
     figures = tg.demo_figures(

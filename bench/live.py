@@ -201,6 +201,9 @@ class LiveResult:
     proxy_tap: dict[str, Any] | None = None  # the emulator's kinematic hand-off times
     # the scheduling class each process ran in: "SCHED_FIFO <priority>" or "normal …"
     scheduling: dict[str, str] = field(default_factory=dict)
+    # per ink point, the operator sample that made it (None: not recorded)
+    real_seq: np.ndarray | None = None
+    virtual_seq: np.ndarray | None = None
 
 
 def scheduling_of(log: Sequence[str], requested: int | None) -> str:
@@ -226,6 +229,18 @@ def read_ink_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((0, 2)), np.zeros(0)
     arr = np.asarray(rows, dtype=float)
     return arr[:, :2], arr[:, 2]
+
+
+def read_ink_seq(path: Path) -> np.ndarray | None:
+    """The operator sequence number of each ink point (the CSV's ``seq`` column: the operator
+    sample that made it, for the paired error), or None for a CSV without one."""
+    if not path.exists():
+        return None
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        if reader.fieldnames is None or "seq" not in reader.fieldnames:
+            return None
+        return np.asarray([int(r["seq"]) for r in reader], dtype=np.int64)
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -572,6 +587,8 @@ class LiveSession:
                 "remote": scheduling_of(self.remote.stderr_lines if self.remote else [], o_fifo),
                 "emulator": self.proxy_scheduling,
             },
+            read_ink_seq(f["remote_ink"]),
+            read_ink_seq(f["virtual_ink"]),
         )
 
     def close(self) -> None:

@@ -172,9 +172,11 @@ class VirtualInk:
     def write_csv(self, path: Any) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         with path.open("w") as fh:
-            fh.write("t_s,x_m,y_m,force_n\n")
-            for t, x, y, f in zip(self.t_s, self.x_m, self.y_m, self.force_n, strict=True):
-                fh.write(f"{t:.6f},{x:.6f},{y:.6f},{f:.4f}\n")
+            fh.write("t_s,x_m,y_m,force_n,seq\n")
+            for t, x, y, f, q in zip(
+                self.t_s, self.x_m, self.y_m, self.force_n, self.seq, strict=True
+            ):
+                fh.write(f"{t:.6f},{x:.6f},{y:.6f},{f:.4f},{q}\n")
 
 
 @dataclass(slots=True)

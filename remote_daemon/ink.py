@@ -70,6 +70,8 @@ class InkRecorder:
         path.parent.mkdir(parents=True, exist_ok=True)
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["t_s", "x_m", "y_m", "force_n"])
-            for row in zip(self._t, self._x, self._y, self._f, strict=True):
-                w.writerow([f"{row[0]:.6f}", f"{row[1]:.7f}", f"{row[2]:.7f}", f"{row[3]:.4f}"])
+            w.writerow(["t_s", "x_m", "y_m", "force_n", "seq"])
+            for row in zip(self._t, self._x, self._y, self._f, self._seq, strict=True):
+                w.writerow(
+                    [f"{row[0]:.6f}", f"{row[1]:.7f}", f"{row[2]:.7f}", f"{row[3]:.4f}", row[4]]
+                )

@@ -20,8 +20,8 @@ def test_arrays_and_csv(tmp_path: Path) -> None:
     ink.write_csv(path)
     with path.open() as fh:
         rows = list(csv.reader(fh))
-    assert rows[0] == ["t_s", "x_m", "y_m", "force_n"] and len(rows) == 11
-    assert float(rows[5][1]) == 0.04
+    assert rows[0] == ["t_s", "x_m", "y_m", "force_n", "seq"] and len(rows) == 11
+    assert float(rows[5][1]) == 0.04 and rows[5][4] == "-1"  # no command: no operator sample
 
 
 def test_each_point_keeps_the_operator_sequence_number() -> None:
