@@ -221,7 +221,7 @@ def demo_options(
     controller: str | None = None,
 ) -> Any:
     """The demo's :class:`bench.live.LiveOptions` (also what ``teleop-bench profile`` runs)."""
-    from bench.drawing import BoardMotion
+    from bench.conditions import BoardMotion
     from bench.live import LiveOptions, drawing_duration_s
 
     return LiveOptions(
@@ -331,7 +331,7 @@ def conclude(
     """Score a finished demo run, write ``summary.json`` and ``drawing.png``, print the
     summary and the targets (PASS/FAIL beside each measured figure); the exit code (0 only
     when every target passed)."""
-    from bench.drawing import Condition, pattern_polyline
+    from bench.conditions import Condition, pattern_polyline
     from bench.loops import analyse
     from bench.scoring import score_drawing
 

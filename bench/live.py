@@ -701,7 +701,7 @@ def run_live_drawing(cond: Any, out_dir: Path | None = None, **overrides: Any) -
     """One drawing condition live (three processes through the emulator, real time); the
     same row as :func:`bench.drawing.run_sim` with ``mode = "live"``. ``overrides`` replace
     :class:`LiveOptions` fields (e.g. ``warmup_s``, ``tcp_loss``)."""
-    from bench.drawing import _row, pattern_polyline
+    from bench.conditions import drawing_row, pattern_polyline
     from bench.scoring import score_drawing
 
     opts = options_for(cond, **overrides)
@@ -711,7 +711,7 @@ def run_live_drawing(cond: Any, out_dir: Path | None = None, **overrides: Any) -
         res = live.result()
     pattern = pattern_polyline(cond)
     score = score_drawing(res.real_xy, res.virtual_xy, pattern, res.real_force_n)
-    row = _row(cond, "live", score.as_dict())
+    row = drawing_row(cond, "live", score.as_dict())
     row.update(summary_of(res))
     row["warmup_s"] = opts.warmup_s
     row["tcp_loss"] = opts.tcp_loss or "profile"

@@ -160,7 +160,7 @@ def measure_live(
 ) -> tuple[dict[str, float], list[dict[str, Any]], dict[str, Any]]:
     """Run both daemons live for ``duration_s`` (the drawing task) and analyse them;
     ``jitter_mode`` overrides both daemons' jitter-buffer mode (None: their configs)."""
-    from bench.drawing import BoardMotion
+    from bench.conditions import BoardMotion
     from bench.live import LiveOptions, LiveSession
 
     opts = LiveOptions(

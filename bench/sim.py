@@ -48,7 +48,7 @@ from shared.transport import MemoryNetwork
 from shared.viz import VizSink
 
 if TYPE_CHECKING:
-    from bench.drawing import Condition
+    from bench.conditions import Condition
     from netem.config import Profile
 
 STEP_NS = 1_000_000

@@ -1,6 +1,9 @@
-"""A small stand-in for ``teleop-remote run`` used by the operator benchmark until the remote
-daemon's CLI exists: it serves the scene snapshot (a sliding whiteboard), replies to clock
-probes and publishes remote kinematics at 1 kHz on a DeadlineLoop.
+"""A light stand-in remote for measuring the operator alone (``teleop-bench operator``,
+bench/operator.py, and the operator daemon's process test): it announces itself like the
+real remote (``SessionStart`` with its epoch every second, samples with its instance tag),
+serves the scene snapshot (a sliding whiteboard), replies to clock probes and publishes
+remote kinematics at 1 kHz on a DeadlineLoop — without a robot, a monitor or a mismatch
+query, so the operator's figures are not shared with a second heavy process.
 
     python -m bench.standin_remote --listen tcp/127.0.0.1:P --listen udp/127.0.0.1:Q \
         --session S --duration-s 20

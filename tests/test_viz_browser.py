@@ -61,7 +61,7 @@ def record_session(
     """Both daemons' view of a short drawing session — the real operator and remote cores in
     simulated time, each logging through its own VizSink exactly as in the daemons — one
     .rrd per daemon, the same recording."""
-    from bench.drawing import Condition, _link_profile
+    from bench.conditions import Condition, link_profile
     from bench.sim import SimSession
 
     paths = [directory / "operator.rrd", directory / "remote.rrd"]
@@ -73,7 +73,7 @@ def record_session(
         wall_offset_ns=-SimSession.remote_offset_ns,
     )
     cond = Condition(network_delay_ms=50.0, side_m=0.06, drawing_speed_m_s=0.1)
-    with SimSession.for_drawing(cond, _link_profile(cond), operator_viz=op, remote_viz=rem) as sim:
+    with SimSession.for_drawing(cond, link_profile(cond), operator_viz=op, remote_viz=rem) as sim:
         for _ in range(int(seconds * 1000)):
             sim.step()
             if sim.now_ns % 10_000_000 == 0:
