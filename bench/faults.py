@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import csv
 import datetime as _dt
 import math
 import os
@@ -55,7 +56,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from bench.live import LiveOptions, LiveSession, stop_child
+from bench.live import LiveOptions, LiveSession, read_ink_csv, stop_child
 from bench.results import make_result, print_metrics, write_json
 from shared.config import ZenohConfig
 from shared.keys import Keys
@@ -88,6 +89,8 @@ SETTLE_S = 3.0  # after a fault: both back and steady before the next one
 RESUME_WAIT_S = 20.0  # a recovery slower than this is reported as not resumed
 SOAK_WARMUP_S = 60.0  # RSS growth of the soak counted after this (imports, caches, buffers)
 SESSION = "faults"
+INK_POINT_BYTES = 40  # t, x, y, force (float64) and seq (int64) per recorded ink point
+BASELINE_S = 10.0  # the remote's missed deadlines are counted this long before a fuzz
 
 
 def rss_mb(pid: int) -> float | None:
@@ -105,6 +108,23 @@ def rss_mb(pid: int) -> float | None:
 def write_still_csv(path: Path, duration_s: float) -> Path:
     """A CSV device path that holds one point 10 mm above the board centre, engaged."""
     path.write_text(f"t_s,x_m,y_m,z_m,engage\n0,0,0,0.01,1\n{duration_s:g},0,0,0.01,1\n")
+    return path
+
+
+def write_drawing_csv(path: Path, duration_s: float, side_m: float = 0.04) -> Path:
+    """A CSV device path drawing a ``side_m`` square on the board (pressed 2 mm, 0.05 m/s)
+    over and over for ``duration_s``: normal drawing, for the soak."""
+    h, down, speed = side_m / 2, -0.002, 0.05
+    rows = [(0.0, -h, -h, 0.01), (1.0, -h, -h, down)]
+    t = 1.0
+    corners = ((h, -h), (h, h), (-h, h), (-h, -h))
+    while t < duration_s:
+        for x, y in corners:
+            t += side_m / speed
+            rows.append((t, x, y, down))
+    path.write_text(
+        "t_s,x_m,y_m,z_m,engage\n" + "".join(f"{a:g},{b:g},{c:g},{d:g},1\n" for a, b, c, d in rows)
+    )
     return path
 
 
@@ -156,10 +176,10 @@ class Probe:
         with self._lock:
             pts = [(t, v["loop_missed"]) for t, v in self.rem_status if "loop_missed" in v]
         before = [m for t, m in pts if t <= start_ns]
-        after = [m for t, m in pts if t >= end_ns]
-        if not before or not after:
+        upto = [m for t, m in pts if t <= end_ns]  # called at end_ns: the last one so far
+        if not before or not upto:
             return None
-        return after[0] - before[-1]
+        return upto[-1] - before[-1]
 
     def samples(self) -> tuple[list[tuple[int, bool]], list[tuple[int, bool, float, float, float]]]:
         with self._lock:
@@ -254,9 +274,17 @@ class Fuzzer:
 
     KINDS = ("random", "mutated", "replayed", "spoofed")
 
-    def __init__(self, keys: Keys, connect: Sequence[str], seed: int, probe: Probe) -> None:
+    def __init__(
+        self,
+        keys: Keys,
+        connect: Sequence[str],
+        seed: int,
+        probe: Probe,
+        kinds: Sequence[str] = KINDS,
+    ) -> None:
         from shared.zenoh_transport import ZenohTransport
 
+        self.kinds = tuple(kinds)
         self.keys = keys
         self.rng = random.Random(seed)
         self.probe = probe
@@ -345,7 +373,7 @@ class Fuzzer:
 
     def message(self) -> tuple[str, bytes, str]:
         key = self.rng.choice(self.pub_keys)
-        kind = self.rng.choice(self.KINDS)
+        kind = self.rng.choice(self.kinds)
         if kind == "random":
             data = self._random()
         elif kind == "mutated":
@@ -423,13 +451,18 @@ class Campaign:
     out_dir: Path
     seed: int = 1
     duration_s: float = 3600.0
+    drawing: bool = False  # the operator draws squares instead of holding still (the soak)
     session: LiveSession = field(init=False)
     probe: Probe = field(init=False)
     operator_listen: int = field(init=False)
 
     def __post_init__(self) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        csv = write_still_csv(self.out_dir / "still.csv", self.duration_s)
+        csv = (
+            write_drawing_csv(self.out_dir / "drawing.csv", self.duration_s)
+            if self.drawing
+            else write_still_csv(self.out_dir / "still.csv", self.duration_s)
+        )
         self.operator_listen = free_tcp_port()
         opts = LiveOptions(
             session=SESSION,
@@ -474,6 +507,8 @@ class Campaign:
         return all(self.pids().values())
 
     def _steady(self, since_ns: int) -> bool:
+        if self.drawing:
+            return True  # lifting the pen is a hold too: no steady state to wait for
         """Both daemons in agreement, running and following, for the last 0.5 s."""
         op, rem = self.probe.samples()
         win = time.monotonic_ns() - NS // 2
@@ -594,10 +629,14 @@ class Campaign:
         self._settle()
         return row
 
-    def fuzz(self, count: int, rate_per_s: float) -> dict[str, Any]:
+    def fuzz(
+        self, count: int, rate_per_s: float, kinds: Sequence[str] = Fuzzer.KINDS
+    ) -> dict[str, Any]:
         rss0 = self.rss()
-        rate0 = self._remote_rate_hz(2.0)
-        fz = Fuzzer(Keys(SESSION), self.endpoints(), self.seed, self.probe)
+        b0 = time.monotonic_ns()
+        rate0 = self._remote_rate_hz(BASELINE_S)
+        missed_before = self.probe.loop_missed(b0, time.monotonic_ns())
+        fz = Fuzzer(Keys(SESSION), self.endpoints(), self.seed, self.probe, kinds)
         t0 = time.monotonic_ns()
         try:
             st = fz.run(count, rate_per_s)
@@ -607,10 +646,8 @@ class Campaign:
         _op, rem = self.probe.samples()
         during = [r for r in rem if t0 <= r[0] <= t1]
         rate_during = len(during) / ((t1 - t0) / NS) if t1 > t0 else float("nan")
-        t_before = t0 - round(st.wall_s * NS)
-        missed_before = self.probe.loop_missed(max(t_before, t0 - 30 * NS), t0)
         missed_during = self.probe.loop_missed(t0, t1)
-        row = self._row(f"fuzz {count} msgs", t0, t1, rss0)
+        row = self._row(f"fuzz {count} msgs ({'+'.join(kinds)})", t0, t1, rss0)
         row.update(
             fault_s=round(st.wall_s, 1),
             fuzz_sent=st.sent,
@@ -619,8 +656,10 @@ class Campaign:
             fuzz_by_kind=dict(st.by_kind),
             remote_rate_before_hz=round(rate0, 1),
             remote_rate_during_hz=round(rate_during, 1),
-            remote_missed_before=missed_before,
-            remote_missed_during=missed_during,
+            # the remote's missed 1 kHz deadlines per second, from its own Status (the
+            # watching peer's sample count is the harness's, niced and starved, not the rate)
+            remote_missed_per_s_before=_per_s(missed_before, BASELINE_S),
+            remote_missed_per_s_during=_per_s(missed_during, (t1 - t0) / NS),
             remote_holds_during=sum(
                 1 for a, b in zip(during, during[1:], strict=False) if b[1] and not a[1]
             ),
@@ -655,7 +694,26 @@ class Campaign:
                 _round(after[-1][1] - after[0][1]) if len(after) >= 2 else None  # type: ignore[operator]
             )
         row["rss_series"] = [[round(t, 1), r] for t, r in series]
+        row["growth_window_s"] = round(series[-1][0] - min(SOAK_WARMUP_S, duration_s / 2), 1)
         return row
+
+    def ink_growth_mb(self, row: dict[str, Any]) -> None:
+        """After :meth:`stop`: what the ink records (the remote's real ink, the operator's
+        virtual ink: 40 B per point, recorded at 1 kHz while the pen touches the board, kept
+        for the session's CSV) took during the growth window, and the growth net of it."""
+        window_s = float(row.get("growth_window_s") or 0.0)
+        files = {"remote": "remote_ink", "operator": "virtual_ink"}
+        for who, name in files.items():
+            xy, _ = read_ink_csv(self.session.files[name])
+            t = _ink_times(self.session.files[name])
+            n = int(np.sum(t >= t.max() - window_s)) if t.size else 0
+            ink_mb = n * INK_POINT_BYTES / 2**20
+            row[f"{who}_ink_points"] = len(xy)
+            row[f"{who}_ink_mb"] = _round(ink_mb, 2)
+            growth = row.get(f"{who}_growth_mb")
+            row[f"{who}_growth_net_of_ink_mb"] = (
+                None if growth is None else _round(float(growth) - ink_mb, 2)
+            )
 
 
 def _strip_flag(argv: list[str], flag: str) -> list[str]:
@@ -670,6 +728,18 @@ def _strip_flag(argv: list[str], flag: str) -> list[str]:
             continue
         out.append(a)
     return out
+
+
+def _ink_times(path: Path) -> np.ndarray:
+    """The ``t_s`` column of an ink CSV (empty if there is none)."""
+    if not path.exists():
+        return np.zeros(0)
+    with path.open(newline="") as fh:
+        return np.array([float(r["t_s"]) for r in csv.DictReader(fh)], dtype=float)
+
+
+def _per_s(count: float | None, seconds: float) -> float | None:
+    return None if count is None or seconds <= 0 else round(count / seconds, 2)
 
 
 def _round(v: float | None, nd: int = 1) -> float | None:
@@ -689,6 +759,9 @@ def metrics_of(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
         return max(xs) if xs else float("nan")
 
     is_cut = lambda r: str(r["case"]).startswith("cut")  # noqa: E731
+    # samples with the operator's own tag (mutated, replayed) may move the robot within the
+    # workspace and speed bounds: only authentication (docs/security.md) refuses them
+    own = lambda r: "mutated" in str(r["case"]) or "replayed" in str(r["case"])  # noqa: E731
     m: dict[str, float] = {
         "cases": float(len(rows)),
         "crashes": float(sum(1 for r in rows if not r.get("survived"))),
@@ -697,16 +770,19 @@ def metrics_of(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
         ),
         "cut_disagree_max_ms": worst(vals("disagree_max_ms", is_cut)),
         "cut_hold_max_ms": worst(vals("remote_hold_ms", is_cut)),
-        "displacement_max_mm": worst(vals("displacement_mm")),
+        "displacement_max_mm": worst(vals("displacement_mm", lambda r: not own(r))),
+        "own_identity_fuzz_displacement_mm": worst(vals("displacement_mm", own)),
         "fuzz_messages": float(sum(vals("fuzz_sent"))),
+        "fuzz_missed_per_s_before": worst(vals("remote_missed_per_s_before")),
+        "fuzz_missed_per_s_during": worst(vals("remote_missed_per_s_during")),
     }
     for r in rows:
-        if str(r["case"]).startswith("fuzz"):
-            m["fuzz_remote_rate_before_hz"] = float(r.get("remote_rate_before_hz") or "nan")
-            m["fuzz_remote_rate_during_hz"] = float(r.get("remote_rate_during_hz") or "nan")
         if str(r["case"]).startswith("soak"):
             m["soak_remote_growth_mb"] = float(r.get("remote_growth_mb") or "nan")
             m["soak_operator_growth_mb"] = float(r.get("operator_growth_mb") or "nan")
+            for who in ("remote", "operator"):
+                net = r.get(f"{who}_growth_net_of_ink_mb")
+                m[f"soak_{who}_growth_net_of_ink_mb"] = float("nan" if net is None else net)
     return m
 
 
@@ -747,16 +823,21 @@ def markdown_lines(result: dict[str, Any]) -> list[str]:
             out += [
                 "",
                 f"Fuzz: {r.get('fuzz_sent')} messages at {r.get('fuzz_rate_per_s')}/s "
-                f"({r.get('fuzz_by_kind')}); remote rate {r.get('remote_rate_before_hz')} Hz "
-                f"before, {r.get('remote_rate_during_hz')} Hz during; "
+                f"({r.get('fuzz_by_kind')}); the remote missed "
+                f"{r.get('remote_missed_per_s_before')} deadlines/s before, "
+                f"{r.get('remote_missed_per_s_during')}/s during; "
                 f"{r.get('remote_holds_during')} holds during.",
             ]
         if str(r["case"]).startswith("soak"):
             out += [
                 "",
-                f"Soak ({r['case']}): RSS growth after the first minute: remote "
-                f"{r.get('remote_growth_mb')} MB, operator {r.get('operator_growth_mb')} MB "
-                "(target ≤ 5 MB each).",
+                f"Soak ({r['case']}, normal drawing): RSS growth after the first minute: "
+                f"remote {r.get('remote_growth_mb')} MB, operator "
+                f"{r.get('operator_growth_mb')} MB (target ≤ 5 MB each); of which the ink "
+                f"records kept for the CSVs: {r.get('remote_ink_mb')} / "
+                f"{r.get('operator_ink_mb')} MB; net of them "
+                f"{r.get('remote_growth_net_of_ink_mb')} / "
+                f"{r.get('operator_growth_net_of_ink_mb')} MB.",
             ]
     return [*out, ""]
 
@@ -776,11 +857,13 @@ def run_campaign(
     fuzz_messages: int,
     fuzz_rate: float,
     soak_s: float,
+    fuzz_kinds: str = "split",
     seed: int,
     log: Callable[[str], None] = print,
 ) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
-    camp = Campaign(out_dir, seed=seed)
+    # the soak alone: normal drawing (finding 9 was measured while drawing)
+    camp = Campaign(out_dir, seed=seed, drawing=tuple(only) == ("soak",))
     camp.start()
     try:
         if "cuts" in only:
@@ -795,13 +878,25 @@ def run_campaign(
             rows.append(camp.second_operator())
             log(f"faults: {rows[-1]}")
         if "fuzz" in only:
-            rows.append(camp.fuzz(fuzz_messages, fuzz_rate))
-            log(f"faults: {rows[-1]}")
+            if fuzz_kinds == "split":
+                groups: list[tuple[str, ...]] = [("random", "spoofed"), ("mutated", "replayed")]
+            else:
+                groups = [tuple(k.strip() for k in fuzz_kinds.split(",") if k.strip())]
+            for g in groups:
+                bad = set(g) - set(Fuzzer.KINDS)
+                if bad:
+                    raise typer.BadParameter(f"--fuzz-kinds: unknown {sorted(bad)}")
+                n = fuzz_messages // len(groups)
+                rows.append(camp.fuzz(n, fuzz_rate, g))
+                log(f"faults: {rows[-1]}")
         if "soak" in only and soak_s > 0:
             rows.append(camp.soak(soak_s))
-            log(f"faults: { {k: v for k, v in rows[-1].items() if k != 'rss_series'} }")
     finally:
         camp.stop()
+    for r in rows:
+        if str(r["case"]).startswith("soak"):
+            camp.ink_growth_mb(r)
+            log(f"faults: { {k: v for k, v in r.items() if k != 'rss_series'} }")
     return rows
 
 
@@ -819,6 +914,14 @@ def register(app: typer.Typer) -> None:
             int | None, typer.Option(help="fuzz messages (default 10^6, 10^5 with --quick)")
         ] = None,
         fuzz_rate: Annotated[float, typer.Option(help="fuzz messages per second")] = 10_000.0,
+        fuzz_kinds: Annotated[
+            str,
+            typer.Option(
+                help="comma-separated among random,mutated,replayed,spoofed; 'split' runs "
+                "outside the operator's identity (random,spoofed) and inside it "
+                "(mutated,replayed: the real tag, which only authentication can refuse) apart"
+            ),
+        ] = "split",
         soak_s: Annotated[
             float, typer.Option(help="soak length with 'soak' in --only (600: finding 9)")
         ] = 600.0,
@@ -854,6 +957,7 @@ def register(app: typer.Typer) -> None:
                 cuts_s=cuts_s,
                 fuzz_messages=n,
                 fuzz_rate=fuzz_rate,
+                fuzz_kinds=fuzz_kinds,
                 soak_s=soak_s,
                 seed=seed,
             )
@@ -865,6 +969,7 @@ def register(app: typer.Typer) -> None:
                 "cuts_s": list(cuts_s),
                 "fuzz_messages": n,
                 "fuzz_rate_per_s": fuzz_rate,
+                "fuzz_kinds": fuzz_kinds,
                 "soak_s": soak_s if "soak" in chosen else 0.0,
                 "seed": seed,
             },

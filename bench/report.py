@@ -65,6 +65,8 @@ TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
         ("cut_hold_max_ms", "<=", 101.0, "hold ≤ watchdog timeout + 1 period after a cut"),
         ("cut_resume_max_ms", "<=", 1000.0, "both daemons back ≤ 1 s after each link cut"),
         ("cut_disagree_max_ms", "<=", 1000.0, "the daemons never disagree > 1 s after a cut"),
+        ("soak_remote_growth_mb", "<=", 5.0, "remote RSS growth ≤ 5 MB over the soak"),
+        ("soak_operator_growth_mb", "<=", 5.0, "operator RSS growth ≤ 5 MB over the soak"),
     ],
     "netem": [
         ("ideal_added_p50_us", "<=", 100.0, "proxy adds ≤ 100 µs p50 (ideal)"),

@@ -52,7 +52,7 @@ class _Probe:
 def _fuzzer(captured: dict[str, collections.deque[bytes]]) -> Fuzzer:
     f = Fuzzer.__new__(Fuzzer)  # no Zenoh session: only the message generator
     keys = Keys("faults")
-    f.keys, f.rng, f.stats, f._seq = keys, random.Random(3), FuzzStats(), 0
+    f.keys, f.rng, f.stats, f._seq, f.kinds = keys, random.Random(3), FuzzStats(), 0, Fuzzer.KINDS
     f.probe = _Probe(captured)  # type: ignore[assignment]
     f.pub_keys = [keys.operator_kinematics, keys.remote_kinematics, keys.operator_control]
     return f
@@ -74,12 +74,17 @@ def test_metrics_and_markdown_of_rows() -> None:
     rows = [
         {"case": "cut 1 s", "survived": True, "remote_resume_ms": 5.0, "operator_resume_ms": 7.0,
          "disagree_max_ms": 1.0, "remote_hold_ms": 100.0, "displacement_mm": 0.0},
-        {"case": "fuzz 10 msgs", "survived": False, "fuzz_sent": 10, "displacement_mm": 0.2,
-         "remote_rate_before_hz": 999.0, "remote_rate_during_hz": 990.0},
+        {"case": "fuzz 10 msgs (random+spoofed)", "survived": False, "fuzz_sent": 10,
+         "displacement_mm": 0.2, "remote_missed_per_s_before": 1.0,
+         "remote_missed_per_s_during": 3.0},
+        {"case": "fuzz 10 msgs (mutated+replayed)", "survived": True, "fuzz_sent": 10,
+         "displacement_mm": 5.0},
     ]  # fmt: skip
     m = metrics_of(rows)
     assert m["crashes"] == 1.0 and m["cut_resume_max_ms"] == 7.0
-    assert m["displacement_max_mm"] == 0.2 and m["fuzz_messages"] == 10.0
+    assert m["displacement_max_mm"] == 0.2 and m["fuzz_messages"] == 20.0
+    assert m["own_identity_fuzz_displacement_mm"] == 5.0
+    assert m["fuzz_missed_per_s_during"] == 3.0
     text = "\n".join(markdown_lines({"rows": rows}))
     assert "| cut 1 s | True |" in text and "Fuzz: 10 messages" in text
 
