@@ -31,6 +31,7 @@ import logging
 import math
 import os
 import sys
+import threading
 from collections.abc import Iterator
 from typing import Any, Literal
 
@@ -39,6 +40,11 @@ from pydantic import Field
 from shared.config import Frozen
 
 log = logging.getLogger(__name__)
+
+# SCHED_RESET_ON_FORK: a process these threads start (a Rerun viewer, a browser, a helper)
+# begins in the normal class, never inherits real-time priority
+_FIFO = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+_RAISED: set[int] = set()  # native ids of the threads loop_thread_setup made SCHED_FIFO
 
 # the default real-time priority of both daemons' threads: low among real-time tasks (the
 # kernel's own threads and a robot driver's run above it), above every ordinary process
@@ -104,12 +110,14 @@ def loop_thread_setup(rt: RealtimeConfig) -> bool:
     if rt.sched_fifo_priority:
         try:
             param = os.sched_param(rt.sched_fifo_priority)
-            os.sched_setscheduler(0, os.SCHED_FIFO, param)
+            os.sched_setscheduler(0, _FIFO, param)
+            _RAISED.add(threading.get_native_id())
             others = 0
             if rt.sched_fifo_scope == "process":
                 for tid in os.listdir("/proc/self/task"):
                     with contextlib.suppress(ProcessLookupError):
-                        os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+                        os.sched_setscheduler(int(tid), _FIFO, param)
+                        _RAISED.add(int(tid))
                         others += 1
             fifo = True
             log.info(
@@ -129,9 +137,20 @@ def loop_thread_setup(rt: RealtimeConfig) -> bool:
     return fifo
 
 
+def restore_scheduling() -> None:
+    """Every thread :func:`loop_thread_setup` raised back to the normal class (the daemon's
+    run is over: an in-process caller, a test or an embedding program, goes on as before)."""
+    normal = os.sched_param(0)
+    while _RAISED:
+        tid = _RAISED.pop()
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(tid, os.SCHED_OTHER, normal)
+
+
 @contextlib.contextmanager
 def interpreter_tuning(rt: RealtimeConfig) -> Iterator[None]:
-    """GC freeze / threshold and the GIL switch interval for the run; restored afterwards."""
+    """GC freeze / threshold and the GIL switch interval for the run; restored afterwards,
+    and every thread the loop set-up made SCHED_FIFO returned to the normal class."""
     old_threshold = gc.get_threshold()
     old_switch = sys.getswitchinterval()
     frozen = False
@@ -146,6 +165,7 @@ def interpreter_tuning(rt: RealtimeConfig) -> Iterator[None]:
             sys.setswitchinterval(rt.switch_interval_ms / 1e3)
         yield
     finally:
+        restore_scheduling()
         sys.setswitchinterval(old_switch)
         gc.set_threshold(*old_threshold)
         if frozen:

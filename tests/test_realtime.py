@@ -42,3 +42,39 @@ def test_scheduling_of_reads_the_daemon_log() -> None:
     assert scheduling_of(log, 10) == "SCHED_FIFO 10"
     assert scheduling_of(log, 0) == "normal"
     assert scheduling_of([], 10) == "unknown"
+
+
+def test_fifo_never_leaks_to_children_or_outlives_the_run() -> None:
+    """SCHED_FIFO is set with SCHED_RESET_ON_FORK (a Rerun viewer or a browser the daemon
+    starts runs in the normal class), and the run's end returns every raised thread to the
+    normal class (an in-process caller such as a test goes on unprivileged)."""
+    import subprocess
+    import sys
+    import threading
+
+    from shared.realtime import interpreter_tuning
+
+    if os.geteuid() != 0:
+        pytest.skip("needs the privilege to use SCHED_FIFO")
+    result: dict[str, object] = {}
+
+    def loop_thread() -> None:
+        rt = RealtimeConfig(sched_fifo_priority=5, sched_fifo_scope="loop")
+        with interpreter_tuning(rt):
+            result["fifo"] = loop_thread_setup(rt)
+            result["policy"] = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+            child = subprocess.run(
+                [sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            result["child"] = int(child.stdout)
+        result["after"] = os.sched_getscheduler(0)
+
+    t = threading.Thread(target=loop_thread)
+    t.start()
+    t.join()
+    assert result["fifo"] is True and result["policy"] == os.SCHED_FIFO
+    assert result["child"] == os.SCHED_OTHER
+    assert result["after"] == os.SCHED_OTHER
