@@ -208,6 +208,14 @@ def _ms(t_ns: int | None, ref_ns: int) -> float | None:
     return None if t_ns is None else round((t_ns - ref_ns) / MS, 1)
 
 
+def flagged_ms(rows: Sequence[tuple[Any, ...]], start_ns: int, end_ns: int, flag: bool) -> float:
+    """How long in [start, end] the samples' flag (``r[1]``) equalled ``flag``: the sum of
+    the intervals from each such sample to the next one."""
+    win = [r for r in rows if start_ns <= r[0] <= end_ns]
+    total = sum(b[0] - a[0] for a, b in zip(win, win[1:], strict=False) if a[1] == flag)
+    return round(total / MS, 1)
+
+
 def displacement_mm(
     rem: Sequence[tuple[int, bool, float, float, float]], start_ns: int, end_ns: int
 ) -> float | None:
@@ -643,7 +651,7 @@ class Campaign:
         finally:
             fz.close()
         t1 = time.monotonic_ns()
-        _op, rem = self.probe.samples()
+        op, rem = self.probe.samples()
         during = [r for r in rem if t0 <= r[0] <= t1]
         rate_during = len(during) / ((t1 - t0) / NS) if t1 > t0 else float("nan")
         missed_during = self.probe.loop_missed(t0, t1)
@@ -663,6 +671,9 @@ class Campaign:
             remote_holds_during=sum(
                 1 for a, b in zip(during, during[1:], strict=False) if b[1] and not a[1]
             ),
+            remote_holding_total_ms=flagged_ms(rem, t0, t1, True),
+            # operator samples are sent disengaged while it is in ALARM
+            operator_alarm_total_ms=flagged_ms(op, t0, t1, False),
         )
         # the remote's own hold time during the fuzz (a tripped watchdog is finding 8)
         row["remote_hold_ms"] = _ms(_first(during, t0, lambda r: r[1]), t0)

@@ -14,6 +14,7 @@ from bench.faults import (
     FuzzStats,
     disagreement_ms,
     displacement_mm,
+    flagged_ms,
     markdown_lines,
     metrics_of,
     rss_mb,
@@ -33,6 +34,12 @@ def test_disagreement_is_the_longest_stretch_of_differing_states() -> None:
     assert disagreement_ms(op, rem, 0, 400 * MS) == 150.0
     assert disagreement_ms(op, rem, 0, 120 * MS) == 0.0
     assert disagreement_ms([], [], 0, 1) is None
+
+
+def test_flagged_time_sums_the_intervals_with_the_flag() -> None:
+    rows = [(t * MS, 10 <= t < 30) for t in range(100)]
+    assert flagged_ms(rows, 0, 99 * MS, True) == 20.0
+    assert flagged_ms(rows, 20 * MS, 99 * MS, False) == 69.0
 
 
 def test_displacement_subtracts_the_still_window_before() -> None:
