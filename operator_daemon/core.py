@@ -658,7 +658,10 @@ class OperatorCore:
             self._to_viz(viz, now_ns, state, result, force)
 
     def _state_changed(self, old: State, now_ns: int) -> None:
-        if self.state is State.ALARM:
+        if self.state is State.ALARM and self.bound_elsewhere:
+            text = "ALARM: the remote follows another operator"
+            log.warning("%s", text)
+        elif self.state is State.ALARM:
             log.warning("ALARM: no remote kinematics for %.0f ms", self.config.alarm_timeout_ms)
             text = "ALARM: remote silent"
         elif old is State.ALARM:
@@ -938,7 +941,9 @@ class OperatorCore:
             return
         timeout = int(self.config.alarm_timeout_ms * MS)
         silent = self._last_remote_ns is None or now_ns - self._last_remote_ns > timeout
-        if silent:
+        # a remote following another operator (this one restarted, until the remote's
+        # takeover; or a second one) is not steered by this one: not "running" (finding 7)
+        if silent or self.bound_elsewhere:
             if self.state is not State.ALARM:
                 self.counters["alarms"] += 1
             self.state = State.ALARM

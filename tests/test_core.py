@@ -324,6 +324,29 @@ def test_environment_force_is_capped_at_the_device_maximum_with_two_obstacles() 
         core.close()
 
 
+def test_an_operator_the_remote_does_not_follow_is_in_alarm_not_running() -> None:
+    # finding 7: a restarted operator said "running" (and sent engaged samples) for ~2 s
+    # while the remote still followed the old one's tag and held the robot
+    from shared.wire.messages import Status, encode_message
+
+    net, remote, core = _setup()
+    remote.start(epoch=1)
+    _run(net, remote, core, 0, 1500)
+    try:
+        assert core.state is State.RUNNING
+        other = {"bound_instance_tag": float((core.instance_tag + 1) & 0xFFFF)}
+        remote._status.put(encode_message(Status("remote", 0, {}, other, "")))
+        _run(net, remote, core, 1500, 20)
+        assert core.bound_elsewhere and core.state is State.ALARM
+        assert core.last_result is not None and core.last_result.force_n == (0.0, 0.0, 0.0)
+        mine = {"bound_instance_tag": float(core.instance_tag)}
+        remote._status.put(encode_message(Status("remote", 0, {}, mine, "")))
+        _run(net, remote, core, 1520, 20)
+        assert not core.bound_elsewhere and core.state is State.RUNNING
+    finally:
+        core.close()
+
+
 def test_remote_monitor_status_is_kept_and_intervening_is_logged(caplog) -> None:
     net, remote, core, _dev = _setup_hand()
     try:
