@@ -12,6 +12,22 @@ given explicit endpoints, so the emulator cannot be bypassed)::
     teleop-remote --listen tcp/127.0.0.1:RT --listen udp/127.0.0.1:RU
 
 Reliable model/control traffic rides the TCP link, best-effort kinematics the UDP link.
+
+With ``LiveOptions.tls`` the session runs through ``teleop-router`` with TLS, mutual
+authentication and the default-deny access control (docs/security.md): a CA and one
+certificate per role are made in ``<out>/certs`` (:func:`shared.certs.make_deployment`), and
+both daemons are clients with their role's security file::
+
+    teleop-operator --mode client --connect tls/127.0.0.1:PT --security certs/operator.toml
+         │
+    teleop-netem proxy --tcp 127.0.0.1:PT=127.0.0.1:RR   (forwards the TLS byte stream)
+         │
+    teleop-router --listen tls/127.0.0.1:RR --security certs/router.toml
+         │
+    teleop-remote --mode client --connect tls/127.0.0.1:RR --security certs/remote.toml
+
+TLS runs over TCP only, so the kinematics ride the one TLS link with the reliable traffic
+(no UDP link); the emulator sees ciphertext, so its kinematic tap stays empty.
 The proxy runs with ``--warmup-s`` (``LiveOptions.warmup_s``, 2 s, whatever the profile):
 delay only for that long after the first packet, because zenoh's UDP link handshake lost to
 the emulated loss is retried only every 11-14 s, and meanwhile the kinematics ride TCP
@@ -180,6 +196,8 @@ class LiveOptions:
     csv_path: str | None = None
     operator_args: tuple[str, ...] = ()
     remote_args: tuple[str, ...] = ()
+    # through teleop-router with TLS + mTLS + access control (the module docstring)
+    tls: bool = False
 
 
 @dataclass
@@ -204,6 +222,9 @@ class LiveResult:
     # per ink point, the operator sample that made it (None: not recorded)
     real_seq: np.ndarray | None = None
     virtual_seq: np.ndarray | None = None
+    # with LiveOptions.tls: every link the router saw (src, dst, reliable)
+    router_links: list[dict[str, Any]] | None = None
+    router_log: list[str] = field(default_factory=list)
 
 
 def scheduling_of(log: Sequence[str], requested: int | None) -> str:
@@ -251,6 +272,12 @@ def _read_json(path: Path) -> dict[str, Any] | None:
     except json.JSONDecodeError as err:
         raise LiveError(f"{path}: not valid JSON: {err}") from None
     return data if isinstance(data, dict) else None
+
+
+def _router_links(path: Path) -> list[dict[str, Any]] | None:
+    """Every link ``teleop-router --links-json`` saw during the run (None: no file)."""
+    data = _read_json(path)
+    return None if data is None else list(data.get("seen") or [])
 
 
 #: the operator's own --duration-s is the session's plus this (a safety net: the session is
@@ -313,6 +340,7 @@ class LiveSession:
         self.remote_udp = free_udp_port()
         self.proxy_tcp = free_tcp_port()
         self.proxy_udp = free_udp_port()
+        self.router_tls = free_tcp_port() if opts.tls else 0
         self.files = {
             "remote_ink": out_dir / "real_ink.csv",
             "virtual_ink": out_dir / "virtual_ink.csv",
@@ -327,11 +355,15 @@ class LiveSession:
             "scene": out_dir / "scene.toml",
             "operator_config": out_dir / "operator.toml",
             "remote_config": out_dir / "remote.toml",
+            "certs": out_dir / "certs",
+            "router_ready": out_dir / "router_ready.json",
+            "router_links": out_dir / "router_links.json",
         }
         self.remote: ChildProcess | None = None
         self.proxy: ChildProcess | None = None
         self.proxy_scheduling = "none (no emulator)"
         self.operator: ChildProcess | None = None
+        self.router: ChildProcess | None = None
         self.remote_starts = 0
         self._started = 0.0
         self._operator_ready = 0.0
@@ -371,10 +403,7 @@ class LiveSession:
             str(f["remote_config"]),
             "--session",
             o.session,
-            "--listen",
-            f"tcp/{LOOPBACK}:{self.remote_tcp}",
-            "--listen",
-            f"udp/{LOOPBACK}:{self.remote_udp}",
+            *self._remote_endpoints(),
             "--ink-csv",
             str(f["remote_ink"]),
             "--stats-json",
@@ -390,8 +419,62 @@ class LiveSession:
             argv += ["--viz", "save", "--viz-rrd", str(f["remote_rrd"])]
         return [*argv, *o.remote_args]
 
+    def security_file(self, role: str) -> Path:
+        """The ``--security`` file of ``role`` (``LiveOptions.tls``; made by :meth:`start`)."""
+        return self.files["certs"] / f"{role}.toml"
+
+    def make_certificates(self) -> None:
+        """A CA and the operator, remote and router certificates in ``<out>/certs`` (a new
+        CA each run; valid one day, for 127.0.0.1)."""
+        from shared.certs import make_deployment, parse_roles
+
+        certs = self.files["certs"]
+        if certs.exists():
+            shutil.rmtree(certs)
+        make_deployment(certs, parse_roles("operator,remote,router"), days=1)
+
+    def _remote_endpoints(self) -> list[str]:
+        if self.opts.tls:
+            return [
+                "--mode",
+                "client",
+                "--connect",
+                f"tls/{LOOPBACK}:{self.router_tls}",
+                "--security",
+                str(self.security_file("remote")),
+            ]
+        return [
+            "--listen",
+            f"tcp/{LOOPBACK}:{self.remote_tcp}",
+            "--listen",
+            f"udp/{LOOPBACK}:{self.remote_udp}",
+        ]
+
+    def router_argv(self) -> list[str]:
+        f = self.files
+        return [
+            *_cli("shared.router"),
+            "--listen",
+            f"tls/{LOOPBACK}:{self.router_tls}",
+            "--security",
+            str(self.security_file("router")),
+            "--ready-file",
+            str(f["router_ready"]),
+            "--links-json",
+            str(f["router_links"]),
+        ]
+
     def proxy_argv(self) -> list[str]:
         f = self.files
+        if self.opts.tls:  # the TLS byte stream to the router; no UDP link exists
+            links = ["--tcp", f"{LOOPBACK}:{self.proxy_tcp}={LOOPBACK}:{self.router_tls}"]
+        else:
+            links = [
+                "--tcp",
+                f"{LOOPBACK}:{self.proxy_tcp}={LOOPBACK}:{self.remote_tcp}",
+                "--udp",
+                f"{LOOPBACK}:{self.proxy_udp}={LOOPBACK}:{self.remote_udp}",
+            ]
         return [
             *_cli("netem.cli"),
             "proxy",
@@ -399,10 +482,7 @@ class LiveSession:
             self.profile_arg(),
             "--seed",
             str(self.opts.seed),
-            "--tcp",
-            f"{LOOPBACK}:{self.proxy_tcp}={LOOPBACK}:{self.remote_tcp}",
-            "--udp",
-            f"{LOOPBACK}:{self.proxy_udp}={LOOPBACK}:{self.remote_udp}",
+            *links,
             "--ready-file",
             str(f["proxy_ready"]),
             "--stats-json",
@@ -430,6 +510,18 @@ class LiveSession:
         tcp, udp = (
             (self.remote_tcp, self.remote_udp) if o.direct else (self.proxy_tcp, self.proxy_udp)
         )
+        if o.tls:
+            port = self.router_tls if o.direct else self.proxy_tcp
+            endpoints = [
+                "--mode",
+                "client",
+                "--connect",
+                f"tls/{LOOPBACK}:{port}",
+                "--security",
+                str(self.security_file("operator")),
+            ]
+        else:
+            endpoints = ["--connect", f"tcp/{LOOPBACK}:{tcp}", "--connect", f"udp/{LOOPBACK}:{udp}"]
         argv = [
             *_cli("operator_daemon.cli"),
             "run",
@@ -437,10 +529,7 @@ class LiveSession:
             str(f["operator_config"]),
             "--session",
             o.session,
-            "--connect",
-            f"tcp/{LOOPBACK}:{tcp}",
-            "--connect",
-            f"udp/{LOOPBACK}:{udp}",
+            *endpoints,
             "--duration-s",
             str(o.duration_s + OPERATOR_DURATION_MARGIN_S),
             "--virtual-ink-csv",
@@ -461,11 +550,36 @@ class LiveSession:
         self._wait_line(self.remote, "teleop-remote: running session")
         return self.remote
 
+    def start_router(self) -> ChildProcess:
+        """Start ``teleop-router`` (``LiveOptions.tls``) and wait for its ready file."""
+        self.router = ChildProcess(self.router_argv())
+        self._wait_file(self.router, self.files["router_ready"], "teleop-router did not start")
+        return self.router
+
+    def _wait_file(self, child: ChildProcess, path: Path, what: str) -> None:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not path.exists():
+            if child.proc.poll() is not None or time.monotonic() > deadline:
+                raise LiveError(self._tail(child, what))
+            time.sleep(0.02)
+
     def start(self) -> Self:
-        """Remote, then proxy (waits for its ready file), then operator; each ready."""
+        """(With ``tls``: certificates, then the router,) remote, then proxy (waits for its
+        ready file), then operator; each ready."""
         self._started = time.monotonic()
-        for k in ("remote_stats", "operator_stats", "proxy_stats", "proxy_tap", "proxy_ready"):
+        for k in (
+            "remote_stats",
+            "operator_stats",
+            "proxy_stats",
+            "proxy_tap",
+            "proxy_ready",
+            "router_ready",
+            "router_links",
+        ):
             self.files[k].unlink(missing_ok=True)
+        if self.opts.tls:
+            self.make_certificates()
+            self.start_router()
         self.start_remote()
         if not self.opts.direct:
             self.proxy = ChildProcess(self.proxy_argv())
@@ -476,11 +590,9 @@ class LiveSession:
                 prio = self.opts.sched_fifo_priority + 1
                 ok = fifo_process(self.proxy.proc.pid, prio)
                 self.proxy_scheduling = f"SCHED_FIFO {prio}" if ok else "normal (refused)"
-            deadline = time.monotonic() + READY_TIMEOUT_S
-            while not self.files["proxy_ready"].exists():
-                if self.proxy.proc.poll() is not None or time.monotonic() > deadline:
-                    raise LiveError(self._tail(self.proxy, "teleop-netem proxy did not start"))
-                time.sleep(0.02)
+            self._wait_file(
+                self.proxy, self.files["proxy_ready"], "teleop-netem proxy did not start"
+            )
         self.operator = ChildProcess(self.operator_argv())
         self._wait_line(self.operator, "teleop-operator: running session")
         self._operator_ready = time.monotonic()
@@ -547,9 +659,9 @@ class LiveSession:
 
     def stop(self) -> None:
         """Stop every child still running: both daemons at once (:meth:`end_session`), each
-        waited for, then the proxy."""
+        waited for, then the proxy and the router."""
         self.end_session()
-        for child in (self.operator, self.remote, self.proxy):
+        for child in (self.operator, self.remote, self.proxy, self.router):
             if child is not None:
                 stop_child(child, interrupted=child.proc.pid in self._interrupted)
 
@@ -589,6 +701,8 @@ class LiveSession:
             },
             read_ink_seq(f["remote_ink"]),
             read_ink_seq(f["virtual_ink"]),
+            _router_links(f["router_links"]) if self.opts.tls else None,
+            [*self.router.lines, *self.router.stderr_lines] if self.router else [],
         )
 
     def close(self) -> None:

@@ -12,7 +12,9 @@ A non-loopback ``--listen`` needs ``--security`` (TLS with mTLS, and the role ac
 enforced here on every client: docs/security.md) or an explicit ``--insecure``.
 
 It runs until SIGINT/SIGTERM (or ``--duration-s``), then closes the session. ``--ready-file``
-is written once listening (for scripts and tests).
+is written once listening (for scripts and tests); ``--links-json`` is rewritten whenever the
+router's links change (``current`` and every link ``seen`` since the start, each ``src``,
+``dst``, ``reliable``: which protocol the clients used) and each change is printed as a ``teleop-router: links …`` line.
 """
 
 from __future__ import annotations
@@ -22,14 +24,14 @@ import contextlib
 import json
 import signal
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from shared.cli import InsecureOpt, ListenOpt, SecurityOpt, ZenohConfigOpt, check_hosts_resolve
 from shared.config import ZenohConfig, validate
 from shared.errors import ConfigError, TeleopError
-from shared.zenoh_transport import ZenohTransport
+from shared.zenoh_transport import LinkInfo, ZenohTransport
 
 
 def router_config(
@@ -57,20 +59,49 @@ def router_config(
     )
 
 
+#: how often the router looks at its links for ``--links-json``
+LINKS_POLL_S = 0.25
+
+
+def links_record(links: list[LinkInfo]) -> list[dict[str, Any]]:
+    """The router's links as JSON rows, sorted (so a change is a difference)."""
+    rows = [{"src": li.src, "dst": li.dst, "reliable": li.reliable} for li in links]
+    return sorted(rows, key=lambda r: (str(r["src"]), str(r["dst"])))
+
+
 async def run(
-    cfg: ZenohConfig, duration_s: float | None = None, ready_file: Path | None = None
+    cfg: ZenohConfig,
+    duration_s: float | None = None,
+    ready_file: Path | None = None,
+    links_json: Path | None = None,
 ) -> None:
     """Open the router session and keep it until a signal or ``duration_s``."""
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    end = None if duration_s is None else loop.time() + duration_s
     try:
-        with ZenohTransport(cfg):
+        with ZenohTransport(cfg) as zt:
             if ready_file is not None:
                 ready_file.write_text(json.dumps({"listen": list(cfg.listen)}) + "\n")
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(stop.wait(), timeout=duration_s)
+            if links_json is None:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), timeout=duration_s)
+                return
+            current: list[dict[str, Any]] | None = None
+            seen: list[dict[str, Any]] = []
+            while not stop.is_set() and (end is None or loop.time() < end):
+                rows = links_record(zt.links())
+                if rows != current:
+                    current = rows
+                    seen += [r for r in rows if r not in seen]
+                    record = {"current": rows, "seen": seen}
+                    links_json.write_text(json.dumps(record) + "\n")
+                    shown = ", ".join(f"{r['dst']} -> {r['src']}" for r in rows) or "none"
+                    print(f"teleop-router: links {shown}", flush=True)
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), timeout=LINKS_POLL_S)
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
@@ -90,10 +121,13 @@ def serve(
     insecure: InsecureOpt = False,
     duration_s: Annotated[float | None, typer.Option(help="stop after this long")] = None,
     ready_file: Annotated[Path | None, typer.Option(help="written once listening")] = None,
+    links_json: Annotated[
+        Path | None, typer.Option(help="rewritten with the router's links when they change")
+    ] = None,
 ) -> None:
     """Run a Zenoh router on the --listen endpoints until Ctrl-C / SIGTERM."""
     cfg = router_config(listen or (), connect or (), zenoh_config, security, insecure)
-    asyncio.run(run(cfg, duration_s, ready_file))
+    asyncio.run(run(cfg, duration_s, ready_file, links_json))
 
 
 def main() -> None:
