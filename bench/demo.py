@@ -100,6 +100,22 @@ def plot_drawing(res: Any, pattern: np.ndarray, path: Path, title: str) -> Path:
     return path
 
 
+#: demo targets the emulator's kinematic tap measures: through TLS it sees only ciphertext
+TLS_UNMEASURED_TARGETS = ("remote_rx_p99", "operator_rx_p99")
+
+
+def security_line(res: Any, tls: bool) -> str:
+    """What secured the run's links (with ``tls``: the router's links as it saw them)."""
+    if not tls:
+        return "security: none (plain tcp/ + udp/ on loopback)"
+    links = getattr(res, "router_links", None) or []
+    protos = sorted({str(li["src"]).partition("/")[0] for li in links}) or ["no links seen"]
+    return (
+        "security: TLS + mTLS + ACL through teleop-router (kinematics ride the TLS TCP link: "
+        f"UDP cannot carry TLS); router links {len(links)}, protocols {', '.join(protos)}"
+    )
+
+
 def summary_lines(res: Any, score: dict[str, float], loops: dict[str, float]) -> list[str]:
     """The demo's summary, one line per quantity (also what docs/e2e.md explains)."""
     op, rem = res.operator_stats, res.remote_stats
@@ -187,7 +203,7 @@ def summary_lines(res: Any, score: dict[str, float], loops: dict[str, float]) ->
 def cpu_lines(cpu: Mapping[str, Mapping[str, Any]], background_load: int) -> list[str]:
     """CPU of each process over the run (from :class:`bench.load.CpuMeter`) and the load."""
     parts = []
-    for name in ("operator", "remote", "emulator"):
+    for name in ("operator", "remote", "emulator", *(("router",) if "router" in cpu else ())):
         c = cpu.get(name) or {}
         parts.append(
             f"{name} {_fmt(c.get('cpu_pct'), ' %', 1)} ({_fmt(c.get('cpu_s'), ' s', 1)} in "
@@ -219,6 +235,7 @@ def demo_options(
     viz_rrd: bool = True,
     sched_fifo_priority: int | None = DEFAULT_FIFO_PRIORITY,
     controller: str | None = None,
+    tls: bool = False,
 ) -> Any:
     """The demo's :class:`bench.live.LiveOptions` (also what ``teleop-bench profile`` runs)."""
     from bench.conditions import BoardMotion
@@ -239,6 +256,7 @@ def demo_options(
         viz_rrd=viz_rrd,
         sched_fifo_priority=sched_fifo_priority,
         remote_args=() if controller is None else ("--controller", controller),
+        tls=tls,
     )
 
 
@@ -249,6 +267,7 @@ def session_pids(session: Any) -> dict[str, int]:
         ("operator", session.operator),
         ("remote", session.remote),
         ("emulator", session.proxy),
+        ("router", getattr(session, "router", None)),
     ):
         if child is not None:
             out[name] = int(child.proc.pid)
@@ -276,7 +295,11 @@ def run_session(
     t0 = time.monotonic()
     meter: CpuMeter | None = None
     try:
-        with console.status("starting the remote, the emulator and the operator…"):
+        with console.status(
+            "starting the router, the remote, the emulator and the operator…"
+            if getattr(session, "router_tls", 0)
+            else "starting the remote, the emulator and the operator…"
+        ):
             session.start()
         console.print(f"  started in {time.monotonic() - t0:.1f} s")
         pids = session_pids(session)
@@ -350,7 +373,11 @@ def conclude(
     figures = tg.demo_figures(
         res.operator_stats, res.remote_stats, score, loops, cpu_pct, res.proxy_tap
     )
-    verdicts = tg.evaluate(tg.demo_targets(background_load), figures)
+    tls = bool(getattr(opts, "tls", False))
+    targets = tg.demo_targets(background_load)
+    if tls:
+        targets = tuple(t for t in targets if t.name not in TLS_UNMEASURED_TARGETS)
+    verdicts = tg.evaluate(targets, figures)
     code = tg.exit_code(verdicts)
     rate_hz = tg.LOADED_RATE_HZ if background_load > 0 else tg.RATE_HZ
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -375,8 +402,15 @@ def conclude(
         "targets": [v.as_dict() for v in verdicts],
         "passed": code == 0,
     }
+    if tls:
+        summary["security"] = security_line(res, tls)
+        summary["router_links"] = getattr(res, "router_links", None)
+        summary["targets_not_measured"] = list(TLS_UNMEASURED_TARGETS)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
-    for who, lines in (("remote", res.remote_log), ("operator", res.operator_log)):
+    logs = [("remote", res.remote_log), ("operator", res.operator_log)]
+    if tls:
+        logs.append(("router", list(getattr(res, "router_log", None) or [])))
+    for who, lines in logs:
         (out_dir / f"{who}.log").write_text("".join(f"{line}\n" for line in lines))
     console.rule("summary")
     sched = getattr(res, "scheduling", None) or {}
@@ -385,6 +419,7 @@ def conclude(
         *summary_lines(res, score, loops),
         *cpu_lines(cpu, background_load),
         sched_line,
+        *((security_line(res, tls),) if tls else ()),
     ]:
         console.print(line, highlight=False, markup=False)
     console.rule("targets")
@@ -394,6 +429,13 @@ def conclude(
         else f"loop rates ≥ {rate_hz:g} Hz (no background load)"
     )
     console.print(f"  {note}", highlight=False, markup=False)
+    if tls:
+        console.print(
+            f"  not measured through TLS (the emulator's kinematic tap sees ciphertext): "
+            f"{', '.join(TLS_UNMEASURED_TARGETS)}",
+            highlight=False,
+            markup=False,
+        )
     for line in tg.table_lines(verdicts, figures):
         console.print(line, highlight=False, markup=False, soft_wrap=True)
     console.rule("files")
@@ -451,6 +493,14 @@ def register(app: typer.Typer) -> None:
                 "pipeline and robot in the daemon's own tick)"
             ),
         ] = None,
+        tls: Annotated[
+            bool,
+            typer.Option(
+                "--tls",
+                help="through teleop-router with TLS + mTLS + the access control (certificates "
+                "made in the output directory; kinematics then ride the TLS TCP link)",
+            ),
+        ] = False,
         out: Annotated[
             Path | None, typer.Option(help="output directory (default runs/demo-<timestamp>)")
         ] = None,
@@ -478,12 +528,14 @@ def register(app: typer.Typer) -> None:
             seed=seed,
             sched_fifo_priority=sched_fifo,
             controller=controller,
+            tls=tls,
         )
         console.print(
             f"[bold]teleop demo[/]: remote + teleop-netem ({profile}"
             f"{f' +{delay_ms:g} ms' if delay_ms else ''}) + operator on loopback, "
             f"algorithm {'off' if no_algorithm else 'on'}, {opts.duration_s:.0f} s"
-            f"{f', background load {background_load}' if background_load else ''} → {out_dir}"
+            f"{f', background load {background_load}' if background_load else ''}"
+            f"{', TLS through teleop-router' if tls else ''} → {out_dir}"
         )
         t0 = time.monotonic()
         with BackgroundLoad(background_load) as load:
