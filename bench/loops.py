@@ -9,13 +9,18 @@ daemon it happens in (exported in their ``--stats-json``):
 
 - **A** (device → force, operator only): device sample read → force written to the device,
   each tick (``OperatorCore.loop_a_ns``, one clock).
-- **B** (operator action → robot executes → observer → twin updated): operator sample *s*
-  sent (operator clock) → arrives at the remote → released by the remote's jitter buffer →
-  first commanded to the robot (the controller tick, 250 Hz) → the first remote sample
-  published from that tick on (robot pose after the command, observed object poses) that the
-  operator's jitter buffer releases into the model updater / twin arrives → twin updated. The total is
-  taken on the operator clock alone (send and twin update both happen there); the two network
-  hops are split with the operator's clock-probe offset estimate (remote − local).
+- **B** (operator action → robot executes → observer → twin updated), from real events, one
+  row per operator sample *s* the remote released while the robot followed: *s* sent
+  (operator clock) → arrives at the remote → released by its jitter buffer → the first
+  command stage at or after the release that uses it or a newer sample (the 250 Hz
+  controller takes the newest, so the wait for it is measured: 0 … 4 ms) → the robot's own
+  controller tick acting on that command (its IK; the joints move toward it from there) →
+  the first remote sample published from then on that the operator's jitter buffer releases
+  into the twin → twin updated. Logs: ``loop_b_released`` (remote core), ``loop_b_commands``
+  and ``loop_b_executed`` (the remote's command stage, remote_daemon.stage) and the
+  operator's ``twin_in_rows``. The total is on the operator clock alone; the network hops
+  are split with the clock-probe offset. Reported as mean (compared with the published mean)
+  and p50 / p95 / p99.
 - **C** (object moves → robot controller sees it, remote only): every 1 ms step of a moving
   object's true motion → the first controller tick acting on an observation that shows it
   (``RemoteCore.loop_c_ns()``: the measurement delay, 0 here, plus the wait for the next
@@ -49,10 +54,11 @@ MAX_JOIN_GAP_NS = 50_000_000  # a command with no twin input within 50 ms is not
 HOPS = (
     ("op_send_to_remote_arrival", "operator sample sent → arrives at the remote (network)"),
     ("remote_jitter", "remote arrival → remote jitter-buffer release"),
-    ("remote_to_command", "remote release → robot commanded (controller tick)"),
+    ("remote_to_command", "remote release → the first command stage that uses it (250 Hz)"),
+    ("command_to_robot", "command → the robot's controller tick acting on it (its IK)"),
     (
         "remote_publish_to_op_arrival",
-        "command tick → the first remote sample from then on arrives at the operator (network)",
+        "robot acting → the first remote sample from then on arrives at the operator (network)",
     ),
     ("operator_jitter_to_twin", "operator arrival → jitter release → twin updated"),
 )
@@ -71,7 +77,92 @@ def _spread(values: np.ndarray, n: int = SAMPLE_VALUES) -> list[float]:
     return [round(float(v), 4) for v in values]
 
 
+def _first_at_or_after(
+    times: np.ndarray, seqs: np.ndarray, t: np.ndarray, seq: np.ndarray
+) -> np.ndarray:
+    """For each (t[i], seq[i]): the index of the first row of the time-sorted log with
+    ``times >= t[i]`` and ``seqs >= seq[i]`` (the first controller use of a sample is the first
+    tick at or after its release that acts on it or on a newer one), or -1."""
+    # the running maximum of the seqs makes "first row from j on with seq >= s" a search
+    run_max = np.maximum.accumulate(seqs) if len(seqs) else seqs
+    out = np.full(len(t), -1, dtype=np.int64)
+    j0 = np.searchsorted(times, t, side="left")
+    for i in range(len(t)):
+        j = int(j0[i])
+        if j >= len(times):
+            continue
+        # the first k >= j with run_max[k] >= seq[i] (run_max is non-decreasing)
+        k = int(np.searchsorted(run_max, seq[i], side="left"))
+        k = max(k, j)
+        while k < len(times) and seqs[k] < seq[i]:
+            k += 1
+        if k < len(times):
+            out[i] = k
+    return out
+
+
 def loop_b_hops(
+    operator_stats: dict[str, Any], remote_stats: dict[str, Any]
+) -> dict[str, np.ndarray]:
+    """Loop B per operator sample the remote released (while the robot followed: one held by
+    the watchdog or a disengaged operator is never commanded), from real events: its send, arrival
+    and release; the first command stage at or after the release that uses it (or a newer
+    sample: the controller takes the newest); the robot's first controller tick acting on that
+    command; the first remote sample published from then on that the operator's twin takes.
+    Every hop and the total, in ms (remote times mapped to the operator clock with the clock
+    probes' offset). Stats without the event logs (older runs) fall back to the applied-sample
+    rows of :func:`_loop_b_hops_applied`."""
+    if not remote_stats.get("loop_b_released"):
+        return _loop_b_hops_applied(operator_stats, remote_stats)
+    rel = np.asarray(remote_stats["loop_b_released"], dtype=np.int64)
+    if rel.shape[1] > 4:  # samples released while the robot was held are never commanded
+        rel = rel[rel[:, 4] == 0][:, :4]
+    cmd = np.asarray(remote_stats.get("loop_b_commands") or [], dtype=np.int64).reshape(-1, 2)
+    exe = np.asarray(remote_stats.get("loop_b_executed") or [], dtype=np.int64).reshape(-1, 2)
+    op = np.asarray(operator_stats.get("twin_in_rows") or [], dtype=np.int64).reshape(-1, 3)
+    empty = {k: np.zeros(0) for k, _ in HOPS} | {"total": np.zeros(0)}
+    if len(rel) == 0 or len(cmd) == 0 or len(exe) == 0 or len(op) == 0:
+        return empty
+    # sequence numbers wrap at 2^32: unwrap each log against its own first row
+    base = int(rel[0, 0])
+
+    def unwrap(seq: np.ndarray) -> np.ndarray:
+        d = (seq - base) % (1 << 32)
+        return np.where(d >= 1 << 31, d - (1 << 32), d)
+
+    cmd = cmd[np.argsort(cmd[:, 1], kind="stable")]
+    exe = exe[np.argsort(exe[:, 1], kind="stable")]
+    op = op[np.argsort(op[:, 0], kind="stable")]
+    s_rel = unwrap(rel[:, 0])
+    ic = _first_at_or_after(cmd[:, 1], unwrap(cmd[:, 0]), rel[:, 3], s_rel)
+    ok = ic >= 0
+    ie = np.full(len(rel), -1, dtype=np.int64)
+    ie[ok] = _first_at_or_after(exe[:, 1], unwrap(exe[:, 0]), cmd[ic[ok], 1], s_rel[ok])
+    ok &= ie >= 0
+    r, ic, ie = rel[ok], ic[ok], ie[ok]
+    t_cmd, t_exe = cmd[ic, 1], exe[ie, 1]
+    j = np.searchsorted(op[:, 0], t_exe, side="left")
+    ok = j < len(op)
+    j = np.where(ok, j, 0)
+    ok &= (op[j, 0] - t_exe) <= MAX_JOIN_GAP_NS
+    if not ok.any():
+        return empty
+    r, t_cmd, t_exe, o = r[ok], t_cmd[ok], t_exe[ok], op[j[ok]]
+    offset_ns = float(operator_stats.get("clock", {}).get("offset_ms") or 0.0) * 1e6
+    op_send, r_arr, r_rel = r[:, 1], r[:, 2], r[:, 3]
+    o_arr, o_twin = o[:, 1], o[:, 2]
+    return {
+        "op_send_to_remote_arrival": (r_arr - offset_ns - op_send) / 1e6,
+        "remote_jitter": (r_rel - r_arr) / 1e6,
+        "remote_to_command": (t_cmd - r_rel) / 1e6,
+        "command_to_robot": (t_exe - t_cmd) / 1e6,
+        "remote_publish_to_op_arrival": (o_arr - (t_exe - offset_ns)) / 1e6,
+        "operator_jitter_to_twin": (o_twin - o_arr) / 1e6,
+        "total": (o_twin - op_send) / 1e6,
+    }
+
+
+def _loop_b_hops_applied(
     operator_stats: dict[str, Any], remote_stats: dict[str, Any]
 ) -> dict[str, np.ndarray]:
     """Join the remote's applied-sample rows with the operator's twin-input rows on the
@@ -99,6 +190,7 @@ def loop_b_hops(
         "op_send_to_remote_arrival": (r_arr - offset_ns - op_send) / 1e6,
         "remote_jitter": (r_rel - r_arr) / 1e6,
         "remote_to_command": (r_cmd - r_rel) / 1e6,
+        "command_to_robot": np.zeros(len(r_cmd)),
         "remote_publish_to_op_arrival": (o_arr - (r_cmd - offset_ns)) / 1e6,
         "operator_jitter_to_twin": (o_twin - o_arr) / 1e6,
         "total": (o_twin - op_send) / 1e6,
@@ -123,6 +215,7 @@ def analyse(
         metrics[f"loop_{low}_p95_ms"] = pc["p95_ms"]
         metrics[f"loop_{low}_p99_ms"] = pc["p99_ms"]
         metrics[f"loop_{low}_count"] = float(len(values))
+        metrics[f"loop_{low}_mean_ms"] = float(values.mean()) if len(values) else math.nan
     # loop A over the whole run (the sample is spread over it; these use every tick)
     la = operator_stats.get("loop_a", {})
     if la.get("loop_a_p50_ms") is not None:

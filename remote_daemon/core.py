@@ -58,6 +58,7 @@ from remote_daemon.stage import Stage, StageInput, make_stage
 from shared.arrivals import ArrivalLog
 from shared.binding import Announce, PeerBinding
 from shared.errors import TransportError, WireError
+from shared.eventlog import EventLog
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats, overload_values
@@ -98,6 +99,7 @@ HOLD_WATCHDOG = "watchdog"  # no operator sample for watchdog_timeout_ms
 HOLD_DISENGAGED = "disengaged"  # the operator's samples say engaged = false
 HOLD_UNBOUND = "no operator"  # the bound operator left (SessionStop); none has bound since
 DOMAIN = "remote"
+RELEASED_ROWS = 131_072  # ≈ 130 s of 1 kHz operator samples
 
 
 LOOP_B_ROWS = 4096  # ≈ 16 s of 250 Hz control ticks
@@ -199,6 +201,11 @@ class RemoteCore:
         self._observed: dict[int, Observation] = {}
         self._op_arrival_ns = 0  # of the released operator sample (loop B)
         self._op_release_ns = 0
+        # loop B from real events: every operator sample the jitter buffer released (seq,
+        # send ns on the operator's clock, arrival, release, 1 if the robot was held then),
+        # joined by bench.loops with the stage's commands and robot ticks and the operator's
+        # twin inputs
+        self.released_log = EventLog(5, RELEASED_ROWS)
         self._prev_tick_ns: int | None = None
         self._period_max_ns = 0
         self.counters: dict[str, int] = dict.fromkeys(
@@ -435,6 +442,10 @@ class RemoteCore:
             self._op = rel.item
             self._op_arrival_ns = rel.arrival_ns if rel.arrival_ns is not None else now_ns
             self._op_release_ns = now_ns
+            held = self.holding or not rel.item.engaged  # the controller will not use it
+            self.released_log.add(
+                rel.item.seq, rel.item.send_ns, self._op_arrival_ns, now_ns, int(held)
+            )
 
     def _watchdog(self, now_ns: int) -> None:
         last = self._last_arrival_ns
@@ -711,6 +722,9 @@ class RemoteCore:
                 "sample": _spread(lat_ms, SAMPLE_VALUES).tolist(),
             },
             "loop_b_rows": np.asarray(res["loop_b_rows"]).tolist(),
+            "loop_b_released": self.released_log.rows().tolist(),
+            "loop_b_commands": np.asarray(res["loop_b_commands"]).tolist(),
+            "loop_b_executed": np.asarray(res["loop_b_executed"]).tolist(),
             "controller_hz": res["controller_hz"],
         }
         if self.period_stats is not None:

@@ -37,11 +37,13 @@ from remote_daemon.observer import Observation
 from remote_daemon.robot import MarkerContact, RobotDriver, RobotState, SimRobot
 from remote_daemon.scene import Scene, SceneConfig
 from shared import quat as qt
+from shared.eventlog import EventLog
 from shared.wire.kinematic import OperatorSample
 from shared.wire.messages import Primitive, TriangleMesh
 
 MS = 1_000_000
 LOOP_B_ROWS = 4096  # ≈ 16 s of 250 Hz control ticks
+EVENT_ROWS = 32_768  # ≈ 130 s of 250 Hz control ticks
 
 
 class SceneWorld:
@@ -121,6 +123,7 @@ class StageOutput:
     cmd_seq: int  # the operator sample of the command being executed (-1: none yet)
     monitor_values: dict[str, float]
     mismatch_shift_m: tuple[float, float, float]
+    monitor_counts: dict[str, int]
 
 
 class ControlStage:
@@ -182,6 +185,12 @@ class ControlStage:
         self._loop_b = np.zeros((LOOP_B_ROWS, 4), dtype=np.int64)
         self._loop_b_total = 0
         self._loop_b_seq: int | None = None
+        # loop B from real events (bench.loops joins them with the core's released samples
+        # and the operator's twin inputs): every command the stage sent (operator seq, time)
+        # and every robot controller tick that acted on one (the seq in force, time)
+        self.commands_log = EventLog(2, EVENT_ROWS)
+        self.executed_log = EventLog(2, EVENT_ROWS)
+        self._robot_ticks = -1
 
     @property
     def control_period_ns(self) -> int:
@@ -223,6 +232,14 @@ class ControlStage:
             self._next_control_ns += period * max(1, (now_ns - self._next_control_ns) // period + 1)
             self._control(now_ns, period / 1e9)
         self.robot.update(now_ns)
+        # the robot's own controller tick (its IK on the latest command) happened in this
+        # update: the command is being executed from now (a driver without a tick count: the
+        # command time stands for it)
+        ticks = getattr(self.robot, "ticks", None)
+        if ticks is not None and ticks != self._robot_ticks:
+            self._robot_ticks = ticks
+            if self.cmd_seq >= 0 and not self._holding:
+                self.executed_log.add(self.cmd_seq, now_ns)
 
     # -- what the network side reads every tick -------------------------------------------
 
@@ -265,6 +282,7 @@ class ControlStage:
             self.cmd_seq,
             self.monitor_values(),
             self.mismatch_shift_m(),
+            dict(self.monitor_counts),
         )
 
     def _control(self, now_ns: int, dt_s: float) -> None:
@@ -335,6 +353,9 @@ class ControlStage:
         self._cmd_quat = quat
         self.robot.command(cmd, quat, now_ns)
         self.cmd_seq = op.seq
+        self.commands_log.add(op.seq, now_ns)
+        if getattr(self.robot, "ticks", None) is None:
+            self.executed_log.add(op.seq, now_ns)
         c["commands"] += 1
         if op.seq != self._loop_b_seq:
             self._loop_b_seq = op.seq
@@ -378,6 +399,8 @@ class ControlStage:
             "intervening": self.intervening,
             "max_command_step_m": self.max_command_step_m,
             "loop_b_rows": self.loop_b_rows(),
+            "loop_b_commands": self.commands_log.rows(),
+            "loop_b_executed": self.executed_log.rows(),
             "loop_c_ns": self.loop_c_ns(),
             "controller_hz": 1e9 / self.robot.control_period_ns,
         }
@@ -392,9 +415,14 @@ class Stage(Protocol):
     """What the remote core needs of its stage: :class:`ControlStage` in-process, or
     :class:`remote_daemon.stage_proc.ProcessStage` in a process of its own."""
 
-    intervening: bool
-    cmd_seq: int
-    monitor_counts: Counter[str]
+    @property
+    def intervening(self) -> bool: ...
+
+    @property
+    def cmd_seq(self) -> int: ...
+
+    @property
+    def monitor_counts(self) -> Counter[str]: ...
 
     @property
     def inline(self) -> ControlStage | None: ...

@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from bench import drawing as drawing_mod
 from bench.cli import app
+from bench.conditions import drawing_row
 from bench.drawing import AGREEMENT_MM, Condition, agreement_lines, live_vs_sim
 from bench.live import LiveError
 from bench.report import REPORT_SUITES, live_drawing_lines, render, suite_argv
@@ -178,7 +178,7 @@ def _fake_live(calls: list[Condition], fail_at: float | None = None) -> Any:
         calls.append(cond)
         if cond.network_delay_ms == fail_at:
             raise LiveError("the remote wrote no stats JSON")
-        row = drawing_mod._row(
+        row = drawing_row(
             cond,
             "live",
             {
