@@ -206,6 +206,10 @@ class RemoteCore:
         # joined by bench.loops with the stage's commands and robot ticks and the operator's
         # twin inputs
         self.released_log = EventLog(5, RELEASED_ROWS)
+        # loop C from real events: every world step that moved an object (its instant: the
+        # scene's motion law evaluated then), and the true instant of the observation that
+        # step produced (its measurement delay behind); joined with the stage's uses
+        self.world_log = EventLog(3, cfg.loop_c_capacity)  # + 1 while nothing is commanded
         self._prev_tick_ns: int | None = None
         self._period_max_ns = 0
         self.counters: dict[str, int] = dict.fromkeys(
@@ -506,6 +510,13 @@ class RemoteCore:
         self.observer.record(now_ns, poses)
         # filtered (and predicted over the measurement delay) before anything uses them
         self._observed = self.estimator.update(now_ns, self.observer.observe(now_ns))
+        shown = -1
+        for oid, obs in self._observed.items():
+            if self.scene.moving(oid):
+                shown = max(shown, obs.true_ns)
+        if shown >= 0:
+            # 1: no controller acts now (held, or no operator sample yet): not a loop C start
+            self.world_log.add(now_ns, shown, int(self.holding or self._op is None))
 
     def _ink(self, now_ns: int) -> None:
         contact = self.stage.contact()
@@ -657,9 +668,24 @@ class RemoteCore:
     def max_command_step_m(self, value: float) -> None:
         self.stage.reset_max_command_step(value)
 
-    def loop_c_ns(self) -> np.ndarray:
-        """(n, 2) int64 rows (true-motion ns, controller-use ns), oldest first."""
-        return np.asarray(self.stage.results()["loop_c_ns"], dtype=np.int64).reshape(-1, 2)
+    def loop_c_ns(self, res: dict[str, Any] | None = None) -> np.ndarray:
+        """(n, 2) int64 rows (motion step ns, controller-use ns), oldest first, from real
+        events: each world step that moved an object (the scene's motion law evaluated at
+        that tick) → the first command stage acting on an observation that shows it (true
+        instant at or after the step): the measurement delay plus the wait for the controller."""
+        res = res if res is not None else self.stage.results()
+        uses = np.asarray(res["loop_c_uses"], dtype=np.int64).reshape(-1, 2)
+        world = self.world_log.rows()
+        world = world[world[:, 2] == 0]  # a held (or idle) controller acts on nothing
+        if len(uses) == 0 or len(world) == 0:
+            return np.zeros((0, 2), dtype=np.int64)
+        steps = world[:, 0]
+        # the first use (time order) whose observation is at or after the step: the true
+        # instants the controller used only grow, so a running maximum makes it a search
+        shown = np.maximum.accumulate(uses[:, 1])
+        k = np.searchsorted(shown, steps, side="left")
+        ok = k < len(uses)
+        return np.column_stack([steps[ok], uses[k[ok], 0]]).astype(np.int64)
 
     def loop_b_rows(self) -> np.ndarray:
         """(n, 4) int64 rows, oldest first: per operator sample the controller applied (its
@@ -671,7 +697,7 @@ class RemoteCore:
     def stats(self) -> dict[str, Any]:
         js = self.jitter.stats()
         res = self.stage.results()
-        lc = np.asarray(res["loop_c_ns"], dtype=np.int64).reshape(-1, 2)
+        lc = self.loop_c_ns(res)
         lat_ms = (lc[:, 1] - lc[:, 0]) / 1e6 if len(lc) else np.zeros(0)
         counters = dict(self.counters)
         counters.update(res["counters"])  # control_ticks, commands, monitor_interventions

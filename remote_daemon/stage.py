@@ -176,10 +176,9 @@ class ControlStage:
         self.counters: dict[str, int] = dict.fromkeys(
             ("control_ticks", "commands", "monitor_interventions"), 0
         )
-        self._loop_c = np.zeros((cfg.loop_c_capacity, 2), dtype=np.int64)
-        self._loop_c_n = 0
-        self._loop_c_total = 0
-        self._loop_c_last_true: dict[int, int] = {}
+        # loop C from real events: per command stage, (its time, the true instant of the
+        # newest moving-object observation it used); the core logs the scene's motion steps
+        self.uses_log = EventLog(2, cfg.loop_c_capacity)
         # loop B hops of the operator samples the controller applied (first use of each):
         # (operator send ns on the operator clock, arrival, jitter release, command), remote clock
         self._loop_b = np.zeros((LOOP_B_ROWS, 4), dtype=np.int64)
@@ -305,16 +304,13 @@ class ControlStage:
                 real[oid] = Pose(obs.position_m, obs.orientation_xyzw)
         res = self.mapper.target(op.ee_position_m, q_in, twin, real)
         self.last_mismatch = res
-        # loop C: every 1 ms step of a moving object's true motion since the last
-        # controller use → this controller tick, the first to act on it (so the wait for
-        # the next controller tick counts, as well as the measurement delay)
+        # loop C: the newest true instant of a moving object this command stage acts on
+        used = -1
         for oid in real:
             if self.scene.moving(oid):
-                true_ns = observed[oid].true_ns
-                last = self._loop_c_last_true.get(oid, true_ns - 1_000_000)
-                for m in range(max(last + 1_000_000, true_ns - 64_000_000), true_ns + 1, 1_000_000):
-                    self._record_loop_c(m, now_ns)
-                self._loop_c_last_true[oid] = true_ns
+                used = max(used, observed[oid].true_ns)
+        if used >= 0:
+            self.uses_log.add(now_ns, used)
         target = np.asarray(res.position_m, dtype=float)
         quat = np.asarray(res.orientation_xyzw, dtype=float)
         # Cartesian rate limit (also the re-anchoring after a hold)
@@ -367,20 +363,6 @@ class ControlStage:
             )
             self._loop_b_total += 1
 
-    def _record_loop_c(self, true_ns: int, use_ns: int) -> None:
-        cap = len(self._loop_c)
-        self._loop_c[self._loop_c_total % cap] = (true_ns, use_ns)
-        self._loop_c_total += 1
-        self._loop_c_n = min(self._loop_c_n + 1, cap)
-
-    def loop_c_ns(self) -> np.ndarray:
-        """(n, 2) int64 rows (true-motion ns, controller-use ns), oldest first."""
-        n, cap, total = self._loop_c_n, len(self._loop_c), self._loop_c_total
-        if total <= cap:
-            return self._loop_c[:n].copy()
-        k = total % cap
-        return np.concatenate([self._loop_c[k:], self._loop_c[:k]])
-
     def loop_b_rows(self) -> np.ndarray:
         """(n, 4) int64 rows, oldest first: per operator sample the controller applied (its
         first use), (send ns on the operator's clock, arrival, jitter release, command) on the
@@ -401,7 +383,7 @@ class ControlStage:
             "loop_b_rows": self.loop_b_rows(),
             "loop_b_commands": self.commands_log.rows(),
             "loop_b_executed": self.executed_log.rows(),
-            "loop_c_ns": self.loop_c_ns(),
+            "loop_c_uses": self.uses_log.rows(),
             "controller_hz": 1e9 / self.robot.control_period_ns,
         }
 

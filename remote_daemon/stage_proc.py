@@ -369,7 +369,7 @@ def _empty_results(control_period_ns: int) -> dict[str, Any]:
         "loop_b_rows": np.zeros((0, 4), dtype=np.int64),
         "loop_b_commands": np.zeros((0, 2), dtype=np.int64),
         "loop_b_executed": np.zeros((0, 2), dtype=np.int64),
-        "loop_c_ns": np.zeros((0, 2), dtype=np.int64),
+        "loop_c_uses": np.zeros((0, 2), dtype=np.int64),
         "controller_hz": 1e9 / control_period_ns,
     }
 

@@ -61,3 +61,35 @@ def test_event_log_ring_keeps_the_newest_rows_oldest_first() -> None:
         log.add(k, 10 * k)
     assert log.total == 6
     assert log.rows().tolist() == [[2, 20], [3, 30], [4, 40], [5, 50]]
+
+
+@pytest.mark.parametrize("delay_ms", [10.0, 30.0])
+def test_measurement_delay_adds_itself_to_loop_c(delay_ms: float) -> None:
+    """Loop C from real events (issue 13, build 2): the scene's motion steps → the first
+    command stage acting on an observation that shows them. X ms of measurement delay adds
+    X ms (± one controller period) to its mean."""
+    from shared.keys import Keys
+    from shared.transport import DataClass
+    from shared.wire.kinematic import ObjectState
+    from tests.remote_fakes import announce
+    from tests.test_remote_core import _operator_sample, make
+
+    def mean_loop_c(measurement_delay_ms: float) -> float:
+        net, core = make(0.0, observer={"measurement_delay_ms": measurement_delay_ms})
+        node = net.node("op")  # type: ignore[attr-defined]
+        pub = node.publisher(Keys("rt").operator_kinematics, DataClass.KINEMATIC)
+        tag = announce(node, "rt")
+        for k in range(1500):
+            t = k * MS
+            board = ObjectState(2, 1, *core.scene.pose_at(2, t))
+            pub.put(_operator_sample(k, t, (0.40, 0.02 * k / 1500, 0.25), tag, (board,)))
+            net.deliver_due(t)  # type: ignore[attr-defined]
+            core.tick(t)
+        st = core.stats()
+        core.close()
+        return float(st["loop_c_ms"]["mean"])
+
+    base, delayed = mean_loop_c(0.0), mean_loop_c(delay_ms)
+    period_ms = 4.0  # the 250 Hz controller
+    assert 0.0 <= base <= period_ms
+    assert delayed - base == pytest.approx(delay_ms, abs=period_ms)
