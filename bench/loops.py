@@ -21,10 +21,11 @@ daemon it happens in (exported in their ``--stats-json``):
   operator's ``twin_in_rows``. The total is on the operator clock alone; the network hops
   are split with the clock-probe offset. Reported as mean (compared with the published mean)
   and p50 / p95 / p99.
-- **C** (object moves → robot controller sees it, remote only): every 1 ms step of a moving
-  object's true motion → the first controller tick acting on an observation that shows it
-  (``RemoteCore.loop_c_ns()``: the measurement delay, 0 here, plus the wait for the next
-  250 Hz controller tick).
+- **C** (object moves → robot controller sees it, remote only), from real events: every
+  world step that moved an object while the controller was acting (the remote core's
+  ``world_log``: the scene's motion law evaluated at that tick) → the first command stage
+  acting on an observation that shows it (the stage's ``uses_log``): the measurement delay
+  plus the wait for the next 250 Hz command stage (``RemoteCore.loop_c_ns()``).
 
 Rows: one per loop ``{"loop": "A"|"B"|"C", "latencies_ms": [...], "p50_ms", "p95_ms",
 "p99_ms", "count"}`` (at most 2000 values each, spread evenly over the run, for CDFs) and one
