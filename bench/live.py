@@ -362,6 +362,7 @@ class LiveSession:
         self.remote: ChildProcess | None = None
         self.proxy: ChildProcess | None = None
         self.proxy_scheduling = "none (no emulator)"
+        self.router_scheduling = "none (no router)"
         self.operator: ChildProcess | None = None
         self.router: ChildProcess | None = None
         self.remote_starts = 0
@@ -553,6 +554,13 @@ class LiveSession:
     def start_router(self) -> ChildProcess:
         """Start ``teleop-router`` (``LiveOptions.tls``) and wait for its ready file."""
         self.router = ChildProcess(self.router_argv())
+        self.router_scheduling = "normal"
+        if self.opts.sched_fifo_priority:
+            # the router stands for the network too (it runs on its own machine in a
+            # deployment): the emulator's priority, above the daemons, or they starve it
+            prio = self.opts.sched_fifo_priority + 1
+            ok = fifo_process(self.router.proc.pid, prio)
+            self.router_scheduling = f"SCHED_FIFO {prio}" if ok else "normal (refused)"
         self._wait_file(self.router, self.files["router_ready"], "teleop-router did not start")
         return self.router
 
@@ -698,6 +706,7 @@ class LiveSession:
                 ),
                 "remote": scheduling_of(self.remote.stderr_lines if self.remote else [], o_fifo),
                 "emulator": self.proxy_scheduling,
+                **({"router": self.router_scheduling} if self.opts.tls else {}),
             },
             read_ink_seq(f["remote_ink"]),
             read_ink_seq(f["virtual_ink"]),

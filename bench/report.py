@@ -30,7 +30,7 @@ LIVE_DRAWING_DELAYS_MS = "0,25,50,100,150,200"
 # suite -> extra flags for the report run (E1–E6 of spec 07, the transport/rerun suites, the
 # live drawing sweep and the daemons' tick/CPU figures); rendered in this order
 REPORT_SUITES: dict[str, list[str]] = {
-    "transport": [],
+    "transport": ["--tls"],
     "netem": [],
     "loops": [],
     "drawing": ["--loss", "10,25,50", "--loss-model", "bernoulli,gilbert-elliott"],
@@ -499,6 +499,11 @@ def extra_sections(suite: str, result: Mapping[str, Any], results_dir: Path) -> 
             *table,
             "",
         ]
+    if suite == "transport":
+        from bench.transport import tls_markdown_lines
+
+        table = tls_markdown_lines(result.get("metrics") or {})
+        return ["### TLS cost", "", *table] if table else []
     if suite == "loops":
         from bench.perception import markdown_lines
 

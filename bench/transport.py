@@ -12,6 +12,14 @@ receiver; both on loopback, so they share ``CLOCK_MONOTONIC`` and one-way delay 
    ``mesh_chunk_bytes`` from a second thread. The receiver checks every byte of every mesh
    (``burst_mesh_bytes_lost``). ``zenoh_burst_oneway_*`` count only the samples *sent while a
    mesh was in flight* (from its first chunk's put to its last chunk's arrival).
+4. ``tls`` (with ``--tls``): the TLS cost, every row in the same run and interleaved (``rounds``
+   slices of ``duration_s / rounds`` per row, rotating, so load changes hit every row alike):
+   ``udp`` (the raw socket), ``zenoh`` (the session pair above: kinematics on its UDP link),
+   ``tcp`` (a plain TCP-only Zenoh pair), ``tls`` (a TLS pair, mTLS and the access control,
+   peer to peer) and ``tls_router`` (both TLS clients of a ``teleop-router`` process with the
+   router role's ACL). Certificates are made for the run (:mod:`shared.certs`); the sender is
+   the operator identity, the receiver the remote. Keys ``tls_cmp_<row>_oneway_*`` and
+   ``tls_minus_tcp_*_us`` / ``tls_router_minus_tcp_*_us`` (p50, p99).
 
 The sender loop uses absolute deadlines and ``time.sleep`` (never a spin holding the GIL).
 The receiver's sinks only append ``(arrival_ns, payload)``; decoding happens after the phase.
@@ -21,12 +29,14 @@ Metric keys (spec 08 "transport" plus extras) are documented in ``docs/bench-tra
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +46,8 @@ import typer
 
 from bench.results import make_result, percentiles, print_metrics, write_json
 from shared.config import ZenohConfig
-from shared.testing import ChildProcess, free_udp_port, loopback_pair, spawn_python
+from shared.errors import TeleopError
+from shared.testing import ChildProcess, free_tcp_port, free_udp_port, loopback_pair, spawn_python
 from shared.transport import DataClass, Received
 from shared.wire import ObjectState, OperatorSample, decode_kinematic, encode
 from shared.zenoh_transport import ZenohTransport
@@ -59,6 +70,8 @@ class Params:
     switch_interval_s: float | None = None  # sys.setswitchinterval in both processes
     zenoh_config_file: str | None = None  # JSON5 applied under both sessions' settings
     direct_callbacks: bool = True
+    tls: bool = False  # the interleaved TLS phase (module docstring, phase 4)
+    tls_rounds: int = 10  # slices per row in that phase
 
 
 # -- samples and meshes ------------------------------------------------------------------------
@@ -127,7 +140,14 @@ def codec_metrics(iterations: int = 20_000) -> dict[str, float]:
 class _Receiver:
     """Runs in the child: records arrivals, answers line commands on stdin."""
 
-    def __init__(self, zcfg: ZenohConfig, udp_port: int, mesh_bytes: int, direct: bool) -> None:
+    def __init__(
+        self,
+        zcfg: ZenohConfig,
+        udp_port: int,
+        mesh_bytes: int,
+        direct: bool,
+        extra: dict[str, ZenohConfig] | None = None,
+    ) -> None:
         self.udp: list[tuple[int, bytes]] = []
         self.kin: list[tuple[int, bytes]] = []
         self.mesh: list[tuple[int, bytes]] = []
@@ -138,11 +158,24 @@ class _Receiver:
         self.transport = ZenohTransport(zcfg, direct_callbacks=direct)
         self.transport.subscribe(KIN_KEY, self._on_kin)
         self.transport.subscribe(MESH_KEY, self._on_mesh)
+        # the TLS phase's sessions (row name -> session), each kinematics only
+        self.rows: dict[str, list[tuple[int, bytes]]] = {}
+        self.extra: dict[str, ZenohTransport] = {}
+        for name, cfg in (extra or {}).items():
+            self.rows[name] = []
+            self.extra[name] = ZenohTransport(cfg, direct_callbacks=direct)
+            self.extra[name].subscribe(KIN_KEY, self._sink(name))
         self._udp_thread = threading.Thread(target=self._udp_loop, daemon=True)
         self._udp_thread.start()
 
     def _on_kin(self, r: Received) -> None:
         self.kin.append((r.arrival_ns, r.payload))
+
+    def _sink(self, name: str) -> Any:
+        def on_kin(r: Received) -> None:
+            self.rows[name].append((r.arrival_ns, r.payload))
+
+        return on_kin
 
     def _on_mesh(self, r: Received) -> None:
         self.mesh.append((r.arrival_ns, r.payload))
@@ -159,8 +192,11 @@ class _Receiver:
     def dump(self, path: Path) -> dict[str, Any]:
         udp, kin, mesh = self.udp, self.kin, self.mesh
         self.udp, self.kin, self.mesh = [], [], []
+        rows = {name: self.rows[name] for name in self.rows}
+        for name in self.rows:
+            self.rows[name] = []
         arrays: dict[str, np.ndarray] = {}
-        for name, records in (("udp", udp), ("zenoh", kin)):
+        for name, records in (("udp", udp), ("zenoh", kin), *rows.items()):
             seq = np.empty(len(records), dtype=np.int64)
             send = np.empty(len(records), dtype=np.int64)
             arr = np.empty(len(records), dtype=np.int64)
@@ -183,7 +219,8 @@ class _Receiver:
         arrays["mesh_good_bytes"] = np.asarray([good.get(i, 0) for i in ids], dtype=np.int64)
         arrays["mesh_last_ns"] = np.asarray([last_ns[i] for i in ids], dtype=np.int64)
         np.savez(path, **arrays)  # type: ignore[arg-type]
-        return {"udp": len(udp), "zenoh": len(kin), "mesh_chunks": len(mesh)}
+        counts = {name: len(records) for name, records in rows.items()}
+        return {"udp": len(udp), "zenoh": len(kin), "mesh_chunks": len(mesh), **counts}
 
     def serve(self) -> None:
         print(json.dumps({"ready": True}), flush=True)
@@ -191,12 +228,15 @@ class _Receiver:
             cmd = json.loads(line)
             if cmd["cmd"] == "count":
                 reply: dict[str, Any] = {"udp": len(self.udp), "zenoh": len(self.kin)}
+                reply.update({name: len(records) for name, records in self.rows.items()})
             elif cmd["cmd"] == "dump":
                 reply = self.dump(Path(cmd["path"]))
             else:
                 break
             print(json.dumps(reply), flush=True)
         self.sock.close()
+        for t in self.extra.values():
+            t.close()
         self.transport.close()
 
 
@@ -204,7 +244,10 @@ def _peer_main(argv: list[str]) -> None:
     cfg = ZenohConfig.model_validate_json(argv[0])
     if argv[4] != "-":
         sys.setswitchinterval(float(argv[4]))
-    _Receiver(cfg, int(argv[1]), int(argv[2]), argv[3] == "1").serve()
+    extra = {}
+    if len(argv) > 5 and argv[5] != "-":
+        extra = {k: ZenohConfig.model_validate(v) for k, v in json.loads(argv[5]).items()}
+    _Receiver(cfg, int(argv[1]), int(argv[2]), argv[3] == "1", extra).serve()
 
 
 # -- the sender (parent) -----------------------------------------------------------------------
@@ -256,6 +299,156 @@ def _one_way(data: Any, name: str, seqs: range) -> tuple[np.ndarray, np.ndarray]
     return (arr_k - send_k) / 1e3, send_k
 
 
+#: the rows of the TLS phase, in their first round's order (later rounds rotate it)
+TLS_ROWS: tuple[str, ...] = ("udp", "zenoh", "tcp", "tls", "tls_router")
+#: the rows with a session pair of their own in the TLS phase
+TLS_SESSION_ROWS: tuple[str, ...] = ("tcp", "tls", "tls_router")
+
+
+@dataclass(frozen=True)
+class TlsSetup:
+    """The TLS phase's session configs (receiver side and sender side, by row) and router."""
+
+    receiver: dict[str, ZenohConfig]
+    sender: dict[str, ZenohConfig]
+    router_argv: list[str]
+    router_ready: Path
+
+
+def tls_setup(tmp: Path, config_file: Path | None = None) -> TlsSetup:
+    """Certificates in ``tmp/certs`` (operator = the sender, remote = the receiver, router),
+    free loopback ports, and the configs of the ``tcp``, ``tls`` and ``tls_router`` rows."""
+    from shared.certs import make_deployment, parse_roles
+
+    certs = tmp / "certs"
+    make_deployment(certs, parse_roles("operator,remote,router"), days=1)
+    tcp, tls, router = free_tcp_port(), free_tcp_port(), free_tcp_port()
+
+    def cfg(role: str | None, **fields: Any) -> ZenohConfig:
+        data: dict[str, Any] = {"config_file": config_file, **fields}
+        if role is None:
+            data["max_links"] = 1
+        else:
+            data["security"] = str(certs / f"{role}.toml")
+        return ZenohConfig.model_validate(data)
+
+    receiver = {
+        "tcp": cfg(None, listen=[f"tcp/127.0.0.1:{tcp}"]),
+        "tls": cfg("remote", listen=[f"tls/127.0.0.1:{tls}"]),
+        "tls_router": cfg("remote", mode="client", connect=[f"tls/127.0.0.1:{router}"]),
+    }
+    sender = {
+        "tcp": cfg(None, connect=[f"tcp/127.0.0.1:{tcp}"]),
+        "tls": cfg("operator", connect=[f"tls/127.0.0.1:{tls}"]),
+        "tls_router": cfg("operator", mode="client", connect=[f"tls/127.0.0.1:{router}"]),
+    }
+    ready = tmp / "router_ready.json"
+    argv = [
+        sys.executable,
+        "-c",
+        "from shared.router import main; main()",
+        "--listen",
+        f"tls/127.0.0.1:{router}",
+        "--security",
+        str(certs / "router.toml"),
+        "--ready-file",
+        str(ready),
+    ]
+    return TlsSetup(receiver, sender, argv, ready)
+
+
+def _start_router(setup: TlsSetup, timeout_s: float = 30.0) -> ChildProcess:
+    router = ChildProcess(setup.router_argv)
+    deadline = time.monotonic() + timeout_s
+    while not setup.router_ready.exists():
+        if router.proc.poll() is not None or time.monotonic() > deadline:
+            router.stop()
+            tail = "\n".join(router.stderr_lines[-10:])
+            raise TeleopError(f"teleop-router did not start; stderr tail:\n{tail}")
+        time.sleep(0.02)
+    return router
+
+
+def _one_way_ranges(data: Any, name: str, ranges: list[range]) -> np.ndarray:
+    seq, send, arr = data[f"{name}_seq"], data[f"{name}_send_ns"], data[f"{name}_arrival_ns"]
+    keep = np.zeros(seq.shape, dtype=bool)
+    for r in ranges:
+        keep |= (seq >= r.start) & (seq < r.stop)
+    _, first = np.unique(seq[keep], return_index=True)
+    return np.asarray((arr[keep][first] - send[keep][first]) / 1e3, dtype=float)
+
+
+def tls_metrics(data: Any, ranges: dict[str, list[range]]) -> dict[str, float]:
+    """The TLS phase's per-row one-way statistics and the TLS-minus-TCP differences."""
+    out: dict[str, float] = {}
+    for row, rs in ranges.items():
+        us = _one_way_ranges(data, row, rs)
+        out.update(_stats(f"tls_cmp_{row}", us, sum(len(r) for r in rs)))
+    for row in ("tls", "tls_router"):
+        for p in ("p50", "p99"):
+            out[f"{row}_minus_tcp_{p}_us"] = (
+                out[f"tls_cmp_{row}_oneway_{p}_us"] - out[f"tls_cmp_tcp_oneway_{p}_us"]
+            )
+    return out
+
+
+def tls_lines(metrics: dict[str, Any]) -> list[str]:
+    """The TLS phase as a small table (one line per row)."""
+    lines = ["TLS cost (same run, interleaved; one-way µs, p50 / p99 / p99.9, loss):"]
+    for row in TLS_ROWS:
+        k = f"tls_cmp_{row}_oneway"
+        if f"{k}_p50_us" not in metrics:
+            return []
+        lines.append(
+            f"  {row:10s} {metrics[f'{k}_p50_us']:8.0f} / {metrics[f'{k}_p99_us']:8.0f} / "
+            f"{metrics[f'{k}_p999_us']:8.0f}   loss {metrics[f'tls_cmp_{row}_loss_pct']:.2f} %"
+        )
+    lines.append(
+        f"  TLS − TCP: p2p {metrics['tls_minus_tcp_p50_us']:+.0f} / "
+        f"{metrics['tls_minus_tcp_p99_us']:+.0f} µs, through the router "
+        f"{metrics['tls_router_minus_tcp_p50_us']:+.0f} / "
+        f"{metrics['tls_router_minus_tcp_p99_us']:+.0f} µs (p50 / p99)"
+    )
+    return lines
+
+
+def tls_markdown_lines(metrics: Mapping[str, Any]) -> list[str]:
+    """The TLS phase as a markdown table for ``teleop-bench report`` (empty without it)."""
+    if "tls_cmp_tls_oneway_p50_us" not in metrics:
+        return []
+    what = {
+        "udp": "raw UDP socket",
+        "zenoh": "Zenoh, kinematics on its UDP link (plain tcp/ + udp/)",
+        "tcp": "Zenoh, plain tcp/ only",
+        "tls": "Zenoh, tls/ peer to peer (mTLS + ACL)",
+        "tls_router": "Zenoh, tls/ through teleop-router (mTLS + ACL)",
+    }
+    lines = [
+        "TLS cost: one-way latency of 64 B samples at 1 kHz, every row in the same run, "
+        "interleaved (`teleop-bench transport --tls`); TLS runs over TCP, so it is beside "
+        "the plain TCP row.",
+        "",
+        "| link | p50 µs | p99 µs | p99.9 µs | loss % |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for row in TLS_ROWS:
+        k = f"tls_cmp_{row}"
+        lines.append(
+            f"| {what[row]} | {metrics[f'{k}_oneway_p50_us']:.0f} | "
+            f"{metrics[f'{k}_oneway_p99_us']:.0f} | {metrics[f'{k}_oneway_p999_us']:.0f} | "
+            f"{metrics[f'{k}_loss_pct']:.2f} |"
+        )
+    lines += [
+        "",
+        f"TLS − TCP: peer to peer {metrics['tls_minus_tcp_p50_us']:+.0f} µs p50, "
+        f"{metrics['tls_minus_tcp_p99_us']:+.0f} µs p99; through the router "
+        f"{metrics['tls_router_minus_tcp_p50_us']:+.0f} µs p50, "
+        f"{metrics['tls_router_minus_tcp_p99_us']:+.0f} µs p99.",
+        "",
+    ]
+    return lines
+
+
 def run(params: Params, quick: bool) -> dict[str, Any]:
     """Run every phase and return the spec-08 result."""
     listener, connector = loopback_pair()
@@ -265,20 +458,29 @@ def run(params: Params, quick: bool) -> dict[str, Any]:
     udp_port = free_udp_port()
     metrics: dict[str, float] = dict(codec_metrics())
     tmp = Path(tempfile.mkdtemp(prefix="bench-transport-"))
+    setup = None
+    if params.tls:
+        cf = None if params.zenoh_config_file is None else Path(params.zenoh_config_file)
+        setup = tls_setup(tmp, cf)
     args = [
         listener.model_dump_json(),
         str(udp_port),
         str(params.mesh_bytes),
         "1" if params.direct_callbacks else "0",
         "-" if params.switch_interval_s is None else str(params.switch_interval_s),
+        "-"
+        if setup is None
+        else json.dumps({k: c.model_dump(mode="json") for k, c in setup.receiver.items()}),
     ]
     if params.switch_interval_s is not None:
         sys.setswitchinterval(params.switch_interval_s)
-    with (
-        spawn_python(module="bench.transport", args=["--peer", *args]) as child,
-        ZenohTransport(connector) as zt,
-        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock,
-    ):
+    tls_ranges: dict[str, list[range]] = {}
+    with contextlib.ExitStack() as stack:
+        if setup is not None:
+            stack.enter_context(_start_router(setup))
+        child = stack.enter_context(spawn_python(module="bench.transport", args=["--peer", *args]))
+        zt = stack.enter_context(ZenohTransport(connector))
+        sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
         child.wait_for_line(lambda s: s.startswith('{"ready"'), 30)
         peer = _Peer(child)
         if not zt.wait_for_links(2, 10):
@@ -345,6 +547,40 @@ def run(params: Params, quick: bool) -> dict[str, Any]:
         phases["burst"] = range(start, seq)
         time.sleep(0.5)  # let the last mesh land (reliable: it will)
         peer.ask({"cmd": "dump", "path": str(tmp / "burst.npz")})
+
+        if setup is not None:
+            senders: dict[str, Any] = {"udp": send_udp, "zenoh": send_zenoh}
+            tls_only = True
+            for row in TLS_SESSION_ROWS:
+                t = stack.enter_context(ZenohTransport(setup.sender[row]))
+                pub = t.publisher(KIN_KEY, DataClass.KINEMATIC)
+
+                def send_row(seq: int, pub: Any = pub) -> None:
+                    pub.put(encode(operator_sample(seq, clock())))
+
+                senders[row] = send_row
+                deadline = time.monotonic() + 15
+                while peer.ask({"cmd": "count"})[row] == 0 and time.monotonic() < deadline:
+                    seq = _paced(params.rate_hz, 0.05, send_row, seq)
+                seq = _paced(params.rate_hz, params.warmup_s, send_row, seq)
+                if row != "tcp":
+                    tls_only &= bool(t.links()) and all(
+                        li.src.startswith("tls/") and li.dst.startswith("tls/") for li in t.links()
+                    )
+            metrics["tls_links_tls_only"] = float(tls_only)
+            peer.ask({"cmd": "dump", "path": str(tmp / "tls-warmup.npz")})
+            tls_ranges = {row: [] for row in TLS_ROWS}
+            slice_s = params.duration_s / params.tls_rounds
+            for i in range(params.tls_rounds):
+                order = TLS_ROWS[i % len(TLS_ROWS) :] + TLS_ROWS[: i % len(TLS_ROWS)]
+                for row in order:
+                    start = seq
+                    seq = _paced(params.rate_hz, slice_s, senders[row], seq)
+                    tls_ranges[row].append(range(start, seq))
+            time.sleep(0.2)  # the last slice's samples land
+            peer.ask({"cmd": "dump", "path": str(tmp / "tls.npz")})
+    if tls_ranges:
+        metrics.update(tls_metrics(np.load(tmp / "tls.npz"), tls_ranges))
     udp = np.load(tmp / "udp.npz")
     zen = np.load(tmp / "zenoh.npz")
     burst = np.load(tmp / "burst.npz")
@@ -431,6 +667,12 @@ def register(app: typer.Typer) -> None:
         zenoh_config: Path | None = typer.Option(
             None, "--zenoh-config", help="JSON5 zenoh config applied to both sessions first"
         ),
+        tls: bool = typer.Option(
+            False,
+            "--tls",
+            help="then the TLS cost: raw UDP, Zenoh UDP link, Zenoh TCP, TLS peer to peer and "
+            "TLS through teleop-router, interleaved in one phase (duration_s per row)",
+        ),
     ) -> None:
         """One-way latency and loss of 64-byte samples at 1 kHz: Zenoh (kinematics QoS) vs raw
         UDP, then Zenoh during 5 MB mesh bursts; sample sizes and codec time."""
@@ -441,9 +683,12 @@ def register(app: typer.Typer) -> None:
             mesh_rate_mb_s=mesh_rate_mb_s,
             switch_interval_s=switch_interval_s,
             zenoh_config_file=None if zenoh_config is None else str(zenoh_config),
+            tls=tls,
         )
         result = run(params, quick)
         print_metrics(result)
+        for line in tls_lines(result["metrics"]):
+            typer.echo(line)
         for line in check_targets(result["metrics"]):
             typer.echo(line)
         write_json(result, json_path)
