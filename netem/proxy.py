@@ -508,9 +508,13 @@ class TcpForwarder(_Forwarder):
         self._conns: set[asyncio.Task[None]] = set()
         self.connections = 0
         self.connect_errors = 0
+        self.abandoned = 0  # opened during a cut and closed by the client before it ended
 
     def clients(self) -> int:
         return len(self._conns)
+
+    def snapshot(self, now_ns: int) -> dict[str, Any]:
+        return {**super().snapshot(now_ns), "abandoned_in_cut": self.abandoned}
 
     async def open(self) -> None:
         try:
@@ -540,8 +544,16 @@ class TcpForwarder(_Forwarder):
         self._conns.add(task)
         self.connections += 1
         try:
-            self.cut.packet(time.monotonic_ns())
-            await self._link_up()  # opened during a cut: the SYN gets through when it ends
+            now = time.monotonic_ns()
+            self.cut.packet(now)
+            if self.cut.active(now):
+                await self._link_up()  # opened during a cut: the SYN gets through when it ends
+                if getattr(reader, "_eof", False) or reader.at_eof():
+                    # ...unless the client gave up meanwhile: a SYN sent into an outage never
+                    # reaches the target once its sender closed the socket (a zenoh peer
+                    # retrying every 0.5 s leaves dozens of such stale handshakes in a 60 s cut)
+                    self.abandoned += 1
+                    return
             try:
                 up_r, up_w = await asyncio.open_connection(self.target[0], self.target[1])
             except OSError:

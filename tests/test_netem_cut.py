@@ -158,6 +158,32 @@ def test_tcp_held_during_a_cut_then_delivered_intact() -> None:
     assert len(snap["cut"]["cuts"]) == 1
 
 
+def test_a_connection_given_up_during_a_cut_never_reaches_the_target() -> None:
+    srv, (t,) = _tcp_echo_server(1)
+    cfg = ProxyConfig(
+        profile=profiles.get("ideal"),
+        tcp=(f"127.0.0.1:0=127.0.0.1:{srv.getsockname()[1]}",),
+        live=False,
+    )
+    with running_proxy(cfg) as proxy:
+        port = _listen_port(proxy, "tcp")
+        proxy.cut.set_manual(True, time.monotonic_ns())
+        stale = socket.create_connection(("127.0.0.1", port), timeout=DEADLINE_S)
+        stale.sendall(b"stale handshake")
+        stale.close()  # the client gave up during the cut
+        time.sleep(0.05)
+        proxy.cut.set_manual(False, time.monotonic_ns())
+        c = socket.create_connection(("127.0.0.1", port), timeout=DEADLINE_S)
+        c.sendall(b"fresh")
+        assert c.recv(5) == b"fresh"  # the echo server's one connection is this one
+        c.shutdown(socket.SHUT_WR)
+        c.close()
+        snap = proxy.snapshot()
+    t.join(DEADLINE_S)
+    srv.close()
+    assert snap["forwarders"][0]["abandoned_in_cut"] == 1
+
+
 def test_cut_file_and_cli_option(tmp_path: pytest.TempPathFactory) -> None:
     res = CliRunner().invoke(app, ["proxy", "--udp", "127.0.0.1:0=127.0.0.1:9", "--cut", "x"])
     assert res.exit_code != 0
