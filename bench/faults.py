@@ -22,8 +22,9 @@ about the state, and each daemon's RSS before and after (``/proc/PID/status``):
   is reported beside its rate before (finding 8).
 * ``second-operator``: another ``teleop-operator`` joins the same session for a few seconds.
 
-The scripted operator holds its device still at one point above the board (a one-row CSV
-path, engaged), so the robot should not move at all: any displacement is the fault's.
+The scripted operator holds its device still at one point above a board that stands still
+(a two-row CSV path, engaged; the scene's board motion switched off), so the robot should
+not move at all: any displacement is the fault's.
 
 The observer is a second extra Zenoh peer connected straight to both daemons (the operator
 listens on one more loopback port for it): it sees the operator's samples (``engaged`` is
@@ -472,10 +473,16 @@ class Campaign:
             else write_still_csv(self.out_dir / "still.csv", self.duration_s)
         )
         self.operator_listen = free_tcp_port()
+        from bench.conditions import BoardMotion
+
+        # the still operator's point is in the board's frame: a sliding, tilting board (the
+        # shipped scene) would carry the robot along with it, so the board stands still
+        still_board = BoardMotion(amplitude_m=0.0, speed_m_s=0.0, tilt_deg=0.0)
         opts = LiveOptions(
             session=SESSION,
             seed=self.seed,
             duration_s=self.duration_s,
+            board=None if self.drawing else still_board,
             csv_path=str(csv),
             operator_args=("--listen", f"tcp/{LOOPBACK}:{self.operator_listen}"),
         )
