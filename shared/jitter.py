@@ -91,6 +91,7 @@ SEQ_MODULUS = 1 << 32
 TARGET_SAMPLE_SLOTS = 100  # the target is sampled every 100 slots (0.1 s at 1 kHz) ...
 TARGET_HISTORY = 36_000  # ... over the last hour, for its median (JitterStats)
 _HALF = SEQ_MODULUS // 2
+_WIDEN_MAX = 8  # concealed slots widen the accepted window by at most 8 × capacity
 _NS_PER_MS = 1_000_000
 
 
@@ -451,7 +452,10 @@ class JitterBuffer(Generic[T]):
         ext = self._unwrap(seq)
         window = self.config.capacity
         nxt = self._floor + 1  # the slots concealed since then count as played over
-        if ext < nxt - window or ext >= nxt + self._missing_run + window:
+        # the slots concealed since the last play widen the window ahead, by at most its
+        # size × _WIDEN_MAX (the seen/missing sets and ``pop``'s walk over passed seqs stay
+        # bounded: a long outage of a sender that kept counting re-anchors on its strays)
+        if ext < nxt - window or ext >= nxt + min(self._missing_run, _WIDEN_MAX * window) + window:
             return self._stray(ext, seq, send_ns, arrival_ns, item)
         if ext in self._seen:
             self._strays.clear()
@@ -473,6 +477,10 @@ class JitterBuffer(Generic[T]):
                 self._missing.discard(ext)
                 self._lost -= 1
             return PushResult.LATE
+        if len(self._buffer) >= self.config.capacity:
+            # full (a nominal stream holds max_delay_ms < capacity periods): refuse the excess
+            self._too_new += 1
+            return PushResult.TOO_NEW
         return self._accept(ext, send_ns, arrival_ns, item, grid_ns)
 
     def _implausible_time(self, send_ns: int, arrival_ns: int) -> bool:
