@@ -28,8 +28,9 @@ not move at all: any displacement is the fault's.
 
 The observer is a second extra Zenoh peer connected straight to both daemons (the operator
 listens on one more loopback port for it): it sees the operator's samples (``engaged`` is
-false while the operator is in ALARM) and the remote's (``holding``), on the harness's
-monotonic clock, which is also the clock the cut times are taken on.
+false while the operator is in ALARM) and the remote's (``holding``), each at its sender's
+send time: on one host that is ``CLOCK_MONOTONIC``, the clock the cut times are taken on,
+and unlike the arrival time here it does not depend on the niced harness being scheduled.
 
 ``--soak-s 600`` adds the soak (finding 9): the session runs that long undisturbed while the
 daemons' RSS is sampled; the growth after the first minute is reported per daemon (target
@@ -42,6 +43,7 @@ import collections
 import contextlib
 import csv
 import datetime as _dt
+import json
 import math
 import os
 import random
@@ -90,6 +92,7 @@ SETTLE_S = 3.0  # after a fault: both back and steady before the next one
 RESUME_WAIT_S = 20.0  # a recovery slower than this is reported as not resumed
 SOAK_WARMUP_S = 60.0  # RSS growth of the soak counted after this (imports, caches, buffers)
 SESSION = "faults"
+PLAUSIBLE_SEND_NS = 30 * NS  # a sample whose send time is further off is not the daemons'
 INK_POINT_BYTES = 40  # t, x, y, force (float64) and seq (int64) per recorded ink point
 BASELINE_S = 10.0  # the remote's missed deadlines are counted this long before a fuzz
 
@@ -159,12 +162,17 @@ class Probe:
         with self._lock:
             self.captured[msg.key].append(msg.payload)
             try:
+                # stamped with the sender's own send time (CLOCK_MONOTONIC, the harness's
+                # clock on this host), not the arrival here: the niced harness is starved
+                # under load and its callbacks then run seconds late
                 if msg.key == k.operator_kinematics:
                     o = decode_operator(msg.payload)
-                    self.op.append((msg.arrival_ns, o.engaged))
+                    if abs(o.send_ns - msg.arrival_ns) < PLAUSIBLE_SEND_NS:
+                        self.op.append((o.send_ns, o.engaged))
                 elif msg.key == k.remote_kinematics:
                     r = decode_remote(msg.payload)
-                    self.rem.append((msg.arrival_ns, r.holding, *r.ee_position_m))
+                    if abs(r.send_ns - msg.arrival_ns) < PLAUSIBLE_SEND_NS:
+                        self.rem.append((r.send_ns, r.holding, *r.ee_position_m))
                 elif msg.key == k.remote_status:
                     st = decode_message(msg.payload)
                     if isinstance(st, Status) and st.role == "remote":
@@ -585,10 +593,25 @@ class Campaign:
         time.sleep(duration_s)
         os.kill(proxy.proc.pid, signal.SIGUSR1)
         t1 = time.monotonic_ns()
+        # the emulator's own record of the cut (when it acted on the signals), from its
+        # stats JSON (rewritten every second); the harness's signal times if it has none
+        t0, t1, source = self._proxy_cut(t0, t1)
         row = self._row(f"cut {duration_s:g} s", t0, t1, rss0)
-        row["fault_s"] = duration_s
+        row["fault_s"] = round((t1 - t0) / NS, 3)
+        row["cut_times_from"] = source
         self._settle()
         return row
+
+    def _proxy_cut(self, t0: int, t1: int, wait_s: float = 3.0) -> tuple[int, int, str]:
+        path = self.session.files["proxy_stats"]
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            with contextlib.suppress(OSError, ValueError, KeyError, IndexError, TypeError):
+                last = json.loads(path.read_text())["cut"]["cuts"][-1]
+                if last["end_ns"] is not None and abs(last["start_ns"] - t0) < NS:
+                    return int(last["start_ns"]), int(last["end_ns"]), "emulator"
+            time.sleep(0.1)
+        return t0, t1, "harness"
 
     def kill(self, which: str) -> dict[str, Any]:
         s = self.session
