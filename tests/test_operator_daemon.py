@@ -125,8 +125,9 @@ def test_daemon_against_a_standin_remote_writes_stats_and_a_recording(tmp_path) 
 
 @pytest.mark.integration
 def test_sched_fifo_process_scope_reaches_every_thread_or_warns() -> None:
-    """In a child process (never the test runner): every existing thread becomes SCHED_FIFO,
-    or the refusal is a logged warning, never an exception."""
+    """In a child process (never the test runner): every existing thread becomes SCHED_FIFO
+    (with SCHED_RESET_ON_FORK: a process it starts is never real-time), or the refusal is a
+    logged warning, never an exception."""
     import subprocess
 
     code = (
@@ -136,7 +137,8 @@ def test_sched_fifo_process_scope_reaches_every_thread_or_warns() -> None:
         "t = threading.Thread(target=ev.wait); t.start()\n"
         "from shared.realtime import RealtimeConfig, loop_thread_setup\n"
         "loop_thread_setup(RealtimeConfig(sched_fifo_priority=1, sched_fifo_scope='process'))\n"
-        "pols = {os.sched_getscheduler(int(x)) for x in os.listdir('/proc/self/task')}\n"
+        "flag = getattr(os, 'SCHED_RESET_ON_FORK', 0)\n"
+        "pols = {os.sched_getscheduler(int(x)) & ~flag for x in os.listdir('/proc/self/task')}\n"
         "print('POLICIES', sorted(pols)); ev.set(); t.join()\n"
     )
     out = subprocess.run(
