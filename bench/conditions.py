@@ -74,7 +74,6 @@ NOISE_ORIENTATION_DEG = 0.1
 PREDICTIONS = ("none", "constant-velocity", "motion-law")
 
 
-
 def link_profile(cond: Condition) -> Any:
     from netem.profiles import get, profile_with
 
@@ -89,7 +88,6 @@ def link_profile(cond: Condition) -> Any:
         # the published set-up delayed only operator → remote
         prof = prof.model_copy(update={"b_to_a": base.b_to_a})
     return prof
-
 
 
 def pattern_polyline(cond: Condition) -> np.ndarray:
@@ -109,7 +107,6 @@ def pattern_polyline(cond: Condition) -> np.ndarray:
         rows.extend(stroke)
         rows.append((np.nan, np.nan))
     return np.asarray(rows, dtype=float)
-
 
 
 def drawing_row(cond: Condition, mode: str, score: dict[str, float]) -> dict[str, Any]:
@@ -132,5 +129,3 @@ def drawing_row(cond: Condition, mode: str, score: dict[str, float]) -> dict[str
         "seed": cond.seed,
         **{k: round(v, 4) if np.isfinite(v) else None for k, v in score.items()},
     }
-
-
