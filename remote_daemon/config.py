@@ -34,6 +34,13 @@ class RemoteConfig(Frozen):
         default=None, description="scene TOML (None: the shipped scenes/whiteboard.toml)"
     )
     robot: SimRobotConfig = SimRobotConfig()
+    stage_sched_fifo_priority: int = Field(
+        default=0,
+        ge=0,
+        le=99,
+        description="SCHED_FIFO priority of the stage process (controller = process); 0: "
+        "the normal class, so the real-time processes stay below the kernel's RT throttling",
+    )
     controller: Literal["inline", "process"] = Field(
         default="inline",
         description="where the command pipeline and the simulated robot run: in the core's "

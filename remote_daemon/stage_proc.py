@@ -480,7 +480,14 @@ def main(argv: list[str] | None = None) -> int:
     spec = json.loads(Path(args[0]).read_text())
     runner = _Runner(spec)
     gc.collect()
-    rt = runner.config.realtime
+    # the stage process runs in the normal class unless configured otherwise: with it in
+    # SCHED_FIFO too, the real-time processes' total CPU (two daemons, the stage, the
+    # emulator: ~1.7 of 2 cores) reached the kernel's real-time throttling limit
+    # (sched_rt_runtime_us, 95 %), which then stalls every real-time thread for the rest of
+    # its period (watchdog holds, ~100 ms receive backlogs)
+    rt = runner.config.realtime.model_copy(
+        update={"sched_fifo_priority": runner.config.stage_sched_fifo_priority}
+    )
 
     def step(now_ns: int) -> None:
         runner.tick(now_ns)
