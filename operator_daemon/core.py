@@ -109,7 +109,10 @@ GAP_BACKOFF_MAX_MS = 10_000.0  # longest wait between gap-triggered snapshot req
 DOMAIN = "operator"
 FORCE_ARROW_M_PER_N = 0.02  # the view draws 1 N as a 2 cm arrow
 log = logging.getLogger(__name__)
-ANNOUNCE_EVERY_TICKS = 1000  # SessionStart again every second (1 kHz ticks)
+ANNOUNCE_EVERY_TICKS = 1000  # SessionStart again every second (1 kHz ticks) once bound ...
+ANNOUNCE_UNBOUND_TICKS = 10  # ... and every 10 ms until the remote's status names this one
+# (the first announcement can go out before the link is up: the remote follows nobody until
+# it hears one, so a 1 s repeat cost the first second of every drawing)
 
 
 class State(Enum):
@@ -222,6 +225,7 @@ class OperatorCore:
         self.instance_epoch: int | None = None
         self.instance_tag = 0  # set with the epoch at the first tick
         self.bound_elsewhere = False  # the remote's status names another operator's tag
+        self.bound_here = False  # the remote's status names this operator's tag
         self.twin = Twin()
         self._board_id: int | None = None
         self.device = device or make_device(
@@ -724,6 +728,7 @@ class OperatorCore:
             self.monitor_codes = dict(msg.codes)
             bound = msg.values.get("bound_instance_tag")
             elsewhere = bound is not None and int(bound) != self.instance_tag
+            self.bound_here = bound is not None and int(bound) == self.instance_tag
             if elsewhere != self.bound_elsewhere:
                 self.bound_elsewhere = elsewhere
                 text = (
@@ -1003,7 +1008,8 @@ class OperatorCore:
                 self._probes.pop(next(iter(self._probes)))
             self._pub_ctl.put(encode_message(ClockProbe(self._probe_id, now_ns)))
             self.counters["clock_probes"] += 1
-        if self._ticks % ANNOUNCE_EVERY_TICKS == 0:
+        every = ANNOUNCE_EVERY_TICKS if self.bound_here else ANNOUNCE_UNBOUND_TICKS
+        if self._ticks % every == 0:
             self._announce()
         hb_every = max(1, round(cfg.heartbeat_interval_ms))
         if self._ticks % hb_every == 0:

@@ -94,7 +94,8 @@ from shared.wire.messages import (
 log = logging.getLogger(__name__)
 
 MS = 1_000_000
-ANNOUNCE_EVERY_TICKS = 1000  # SessionStart again every second (1 kHz ticks)
+ANNOUNCE_EVERY_TICKS = 1000  # SessionStart again every second (1 kHz ticks) ...
+ANNOUNCE_EARLY_TICKS = 20  # ... and every 20 ms until an operator has bound (start-up)
 HOLD_WATCHDOG = "watchdog"  # no operator sample for watchdog_timeout_ms
 HOLD_DISENGAGED = "disengaged"  # the operator's samples say engaged = false
 HOLD_UNBOUND = "no operator"  # the bound operator left (SessionStop); none has bound since
@@ -302,7 +303,8 @@ class RemoteCore:
             self._publish_status(now_ns)
         if self._ticks % max(1, round(self.config.heartbeat_interval_ms)) == 0:
             self._heartbeat(now_ns)
-        if self._ticks % ANNOUNCE_EVERY_TICKS == 0:
+        every = ANNOUNCE_EVERY_TICKS if self.binding.bound else ANNOUNCE_EARLY_TICKS
+        if self._ticks % every == 0:
             self._announce()
         if self.viz is not None and self._ticks % max(1, round(self.config.viz_interval_ms)) == 0:
             self._viz(now_ns)
