@@ -124,6 +124,8 @@ class LinkInfo:
 #: the connecting side's reconnection (zenoh 1.10 keys, defaults 1000 / 4000 / 2): an attempt
 #: at most every 0.5 s, so a session lost to a long outage is back within ~0.5 s of the link
 RECONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}
+#: batches zenoh's REAL_TIME transmit queue holds (zenoh's default: 2)
+REAL_TIME_QUEUE_BATCHES = 16
 #: a connection's handshake given up after this (zenoh's default 10 000 ms), then retried
 OPEN_TIMEOUT_MS = 2000
 
@@ -164,6 +166,11 @@ def zenoh_config_entries(cfg: ZenohConfig, password: str | None = None) -> list[
         # the session came back up to ~1 s after the link (measured with a 60 s cut)
         entries.append(("connect/retry", json.dumps(RECONNECT_RETRY)))
         entries.append(("transport/unicast/open_timeout", json.dumps(OPEN_TIMEOUT_MS)))
+    # the kinematic (REAL_TIME) queue holds 16 batches instead of zenoh's 2: with DROP and
+    # 1 ms wait_before_drop, any TX stall over ~2 ms dropped samples at the sender (3-5 % of
+    # the remote's stream in live demos: operator jitter-buffer lost 1 858 of ~40 000; with
+    # 16: lost 1). A stall now delays a few samples (the jitter buffer absorbs it) instead
+    entries.append(("transport/link/tx/queue/size/real_time", str(REAL_TIME_QUEUE_BATCHES)))
     if cfg.security is not None:
         entries += security_entries(cfg.security, password)
     return entries

@@ -331,3 +331,19 @@ def test_two_processes_kinematics_echo_and_query() -> None:
             assert wait_until(ask, DEADLINE_S, interval_s=0.05)
             assert replies[-1] == [b"objects:all"]
         assert child.stop() is not None
+
+
+def test_the_kinematic_queue_absorbs_short_tx_stalls() -> None:
+    """zenoh's REAL_TIME queue of 2 batches (DROP, 1 ms wait) dropped 3-5 % of a live 1 kHz
+    stream at the sender; the daemons' config raises it, and zenoh accepts the key."""
+    import zenoh
+
+    from shared.config import ZenohConfig
+    from shared.zenoh_transport import REAL_TIME_QUEUE_BATCHES, zenoh_config_entries
+
+    entries = dict(zenoh_config_entries(ZenohConfig()))
+    assert entries["transport/link/tx/queue/size/real_time"] == str(REAL_TIME_QUEUE_BATCHES)
+    assert REAL_TIME_QUEUE_BATCHES > 2
+    cfg = zenoh.Config()
+    cfg.insert_json5("transport/link/tx/queue/size/real_time", str(REAL_TIME_QUEUE_BATCHES))
+    assert cfg.get_json("transport/link/tx/queue/size/real_time") == str(REAL_TIME_QUEUE_BATCHES)
