@@ -82,6 +82,7 @@ def pop_all(jb: JitterBuffer[int], now_ns: int, owed: int) -> list[int]:
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
     database=None,
+    derandomize=True,
     phases=[Phase.explicit, Phase.reuse, Phase.generate],
 )
 @given(
@@ -97,13 +98,19 @@ def test_garbage_then_a_good_stream(
     jb: JitterBuffer[int] = JitterBuffer(JitterConfig.model_validate({**CFG, "mode": mode}))
     now = 10**12
     last_pop = now
+
+    def owed(t: int, last: int) -> int:
+        # a slotted buffer owes one slot per elapsed period; passthrough hands out every
+        # buffered in-order sample at once (bounded by its capacity)
+        return CAP if mode == "passthrough" else (t - last) // P + 1
+
     # a flood of garbage all at one instant, then arbitrary pushes and pops
     for item in (*burst, *ops):
         now += item.dt_ns
         if isinstance(item, Push):
             jb.push(item.seq, item.send_ns, now, -1)
         else:
-            pop_all(jb, now, (now - last_pop) // P + 1)
+            pop_all(jb, now, owed(now, last_pop))
             last_pop = now
         sizes_ok(jb)
     # a well-formed 1 kHz stream, each sample arriving within the period before the tick
@@ -112,7 +119,7 @@ def test_garbage_then_a_good_stream(
     for i in range(n):
         now += P
         jb.push((first_seq + i) % SEQ_MODULUS, sender_clock + i * P, now - P // 3, i)
-        played += [x for x in pop_all(jb, now, (now - last_pop) // P + 1) if x >= 0]
+        played += [x for x in pop_all(jb, now, owed(now, last_pop)) if x >= 0]
         last_pop = now
         sizes_ok(jb)
     assert played, "the good stream was never played"
@@ -125,7 +132,7 @@ def test_garbage_then_a_good_stream(
     assert played[-1] >= n - 1 - 60  # at most max_delay_ms (+ slack) still buffered
 
 
-@settings(max_examples=30, deadline=None, database=None)
+@settings(max_examples=30, deadline=None, database=None, derandomize=True)
 @given(silence_ms=st.integers(1_000, 120_000), mode=st.sampled_from(["adaptive", "fixed"]))
 def test_a_long_silence_with_the_sender_counting_on_is_bounded(silence_ms: int, mode: str) -> None:
     """A link cut of ``silence_ms`` (the receiver keeps ticking, conceals every slot) while

@@ -171,6 +171,12 @@ def test_a_connection_given_up_during_a_cut_never_reaches_the_target() -> None:
         stale = socket.create_connection(("127.0.0.1", port), timeout=DEADLINE_S)
         stale.sendall(b"stale handshake")
         stale.close()  # the client gave up during the cut
+        # the proxy has taken the connection in (its handler waits for the link) before the
+        # cut ends: on a loaded machine 50 ms of sleep alone was not always enough
+        fwd = proxy.forwarders[0]
+        deadline = time.monotonic() + DEADLINE_S
+        while fwd.connections < 1 and time.monotonic() < deadline:  # type: ignore[union-attr]
+            time.sleep(0.01)
         time.sleep(0.05)
         proxy.cut.set_manual(False, time.monotonic_ns())
         c = socket.create_connection(("127.0.0.1", port), timeout=DEADLINE_S)
