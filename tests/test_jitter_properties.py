@@ -87,7 +87,7 @@ def pop_all(jb: JitterBuffer[int], now_ns: int, owed: int) -> list[int]:
 )
 @given(
     ops=OPS,
-    mode=st.sampled_from(["adaptive", "fixed", "passthrough"]),
+    mode=st.sampled_from(["adaptive", "fixed"]),  # passthrough has no slot grid to recover
     first_seq=U32 | NEAR_WRAP,
     sender_clock=HUGE_TIME,
     burst=st.lists(st.builds(Push, U32, HUGE_TIME, st.just(0)), max_size=3 * CAP),
