@@ -181,8 +181,7 @@ class ControlStage:
         self.uses_log = EventLog(2, cfg.loop_c_capacity)
         # loop B hops of the operator samples the controller applied (first use of each):
         # (operator send ns on the operator clock, arrival, jitter release, command), remote clock
-        self._loop_b = np.zeros((LOOP_B_ROWS, 4), dtype=np.int64)
-        self._loop_b_total = 0
+        self._loop_b = EventLog(4, LOOP_B_ROWS)
         self._loop_b_seq: int | None = None
         # loop B from real events (bench.loops joins them with the core's released samples
         # and the operator's twin inputs): every command the stage sent (operator seq, time)
@@ -355,23 +354,12 @@ class ControlStage:
         c["commands"] += 1
         if op.seq != self._loop_b_seq:
             self._loop_b_seq = op.seq
-            self._loop_b[self._loop_b_total % LOOP_B_ROWS] = (
-                op.send_ns,
-                inp.op_arrival_ns,
-                inp.op_release_ns,
-                now_ns,
-            )
-            self._loop_b_total += 1
+            self._loop_b.add(op.send_ns, inp.op_arrival_ns, inp.op_release_ns, now_ns)
 
     def loop_b_rows(self) -> np.ndarray:
         """(n, 4) int64 rows, oldest first: per operator sample the controller applied (its
-        first use), (send ns on the operator's clock, arrival, jitter release, command) on the
-        remote clock."""
-        total = self._loop_b_total
-        if total <= LOOP_B_ROWS:
-            return self._loop_b[:total].copy()
-        k = total % LOOP_B_ROWS
-        return np.concatenate([self._loop_b[k:], self._loop_b[:k]])
+        first use), (send ns on the operator's clock, arrival, jitter release, command)."""
+        return self._loop_b.rows()
 
     def results(self) -> dict[str, Any]:
         """Everything the core's stats need from the stage (plain data: it crosses a pipe)."""
