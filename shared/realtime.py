@@ -137,6 +137,29 @@ def loop_thread_setup(rt: RealtimeConfig) -> bool:
     return fifo
 
 
+def raise_new_threads(rt: RealtimeConfig) -> int:
+    """SCHED_FIFO for the threads of this process started since :func:`loop_thread_setup`
+    (scope ``"process"`` only; returns how many). Zenoh starts a link's TX and RX threads when
+    the link comes up, which for a listening daemon is after its loop started; they are
+    spawned by threads carrying SCHED_RESET_ON_FORK and so begin in the normal class, where
+    the other real-time processes on two cores starve them (measured in the demo: the
+    remote's RX threads in the normal class, operator → remote receive latency p99 6 ms
+    against 0.6 ms the other way). The daemon shell calls this once a second."""
+    if not (rt.sched_fifo_priority and rt.sched_fifo_scope == "process" and _RAISED):
+        return 0
+    param = os.sched_param(rt.sched_fifo_priority)
+    raised = 0
+    for name in os.listdir("/proc/self/task"):
+        tid = int(name)
+        if tid in _RAISED:
+            continue
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(tid, _FIFO, param)
+            _RAISED.add(tid)
+            raised += 1
+    return raised
+
+
 def restore_scheduling() -> None:
     """Every thread :func:`loop_thread_setup` raised back to the normal class (the daemon's
     run is over: an in-process caller, a test or an embedding program, goes on as before)."""

@@ -18,9 +18,17 @@ from typing import Any, Protocol, TypeVar
 from shared.config import ZenohConfig
 from shared.errors import DeviceError
 from shared.loop import DeadlineLoop, PeriodStats
-from shared.realtime import RealtimeConfig, interpreter_tuning, loop_thread_setup
+from shared.realtime import (
+    RealtimeConfig,
+    interpreter_tuning,
+    loop_thread_setup,
+    raise_new_threads,
+)
 from shared.viz import VizConfig, VizSink
 from shared.zenoh_transport import ZenohTransport
+
+
+RESCAN_TICKS = 1000  # how often (ticks) new threads are brought into the loop's class
 
 
 async def run_loop(
@@ -98,7 +106,17 @@ async def serve(
             if loop_thread_setup(realtime):
                 loop_.coarse_margin_ns = 0  # a FIFO sleep ends on time: no short sleeps
 
-        loop_ = DeadlineLoop(1_000_000, core.tick, on_start=on_start)
+        tick = core.tick
+        ticks = 0
+
+        def step(now_ns: int) -> None:
+            nonlocal ticks
+            tick(now_ns)
+            ticks += 1
+            if ticks % RESCAN_TICKS == 0:  # threads zenoh started for a new link
+                raise_new_threads(realtime)
+
+        loop_ = DeadlineLoop(1_000_000, step, on_start=on_start)
         core.period_stats = loop_.stats
         with interpreter_tuning(realtime):
             await run_loop(role, session, loop_, duration_s=duration_s, ready=ready)
