@@ -46,7 +46,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -59,6 +58,8 @@ from operator_daemon.config import OperatorConfig
 from operator_daemon.devices import DeviceRecorder, DeviceState, HapticDevice, make_device
 from operator_daemon.envforce import env_force_magnitude
 from operator_daemon.frames import Pose, Vec3
+from operator_daemon.ink import VirtualInk
+from operator_daemon.instrumentation import LOOP_A_ROWS, TwinInLog, loop_a_ms, loop_a_sample_ms
 from operator_daemon.modes import AxisLock, ControlMode, ModeMapper
 from operator_daemon.rendering import ForceSource, RenderResult, TwinRenderer
 from operator_daemon.twin import ApplyResult, Twin, TwinObject
@@ -119,67 +120,6 @@ class State(Enum):
     WAITING = "waiting"  # no twin yet
     RUNNING = "running"
     ALARM = "alarm"
-
-
-@dataclass(frozen=True, slots=True)
-class InkPoint:
-    t_s: float
-    x_m: float
-    y_m: float
-    force_n: float
-
-
-TWIN_IN_ROWS = 16_384  # ≈ 16 s of 1 kHz remote samples
-
-
-class VirtualInk:
-    """Proxy contact points with the twin board, in the twin board's frame, with force and
-    ``seq``, the operator sample published in the same tick (the remote's real ink carries
-    the sample it executed, so the two inks can be paired point by point).
-
-    Stored in ``array`` columns: appending allocates no Python objects the cyclic
-    garbage collector tracks, so a long drawing does not make full collections slower."""
-
-    def __init__(self) -> None:
-        self.t_s = array("d")
-        self.x_m = array("d")
-        self.y_m = array("d")
-        self.force_n = array("d")
-        self.seq = array("q")
-
-    def append(self, t_s: float, x_m: float, y_m: float, force_n: float, seq: int = -1) -> None:
-        self.t_s.append(t_s)
-        self.x_m.append(x_m)
-        self.y_m.append(y_m)
-        self.force_n.append(force_n)
-        self.seq.append(seq)
-
-    def __len__(self) -> int:
-        return len(self.t_s)
-
-    @property
-    def points(self) -> list[InkPoint]:
-        return [
-            InkPoint(*row) for row in zip(self.t_s, self.x_m, self.y_m, self.force_n, strict=True)
-        ]
-
-    def arrays(self) -> dict[str, list[float] | list[int]]:
-        return {
-            "t_s": self.t_s.tolist(),
-            "x_m": self.x_m.tolist(),
-            "y_m": self.y_m.tolist(),
-            "force_n": self.force_n.tolist(),
-            "seq": self.seq.tolist(),
-        }
-
-    def write_csv(self, path: Any) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w") as fh:
-            fh.write("t_s,x_m,y_m,force_n,seq\n")
-            for t, x, y, f, q in zip(
-                self.t_s, self.x_m, self.y_m, self.force_n, self.seq, strict=True
-            ):
-                fh.write(f"{t:.6f},{x:.6f},{y:.6f},{f:.4f},{q}\n")
 
 
 @dataclass(slots=True)
@@ -277,11 +217,11 @@ class OperatorCore:
         self.ink = VirtualInk()
         self.recorder = DeviceRecorder() if config.outputs.device_record_csv is not None else None
         self._perf = perf_clock
-        self.loop_a_ns: deque[int] = deque(maxlen=200_000)
+        self.loop_a_ns: deque[int] = deque(maxlen=LOOP_A_ROWS)
         # loop B's last hops: per remote sample the twin took in, (remote send ns on the
-        # remote clock, arrival, jitter release = twin updated) — a flat preallocated ring
-        self._twin_in = array("q", bytes(8 * 3 * TWIN_IN_ROWS))
-        self._twin_in_total = 0
+        # remote clock, arrival, jitter release = twin updated)
+        self._twin_in = TwinInLog()
+        self._twin_in_add = self._twin_in.add
         self.period_stats: PeriodStats | None = None  # set by the shell (the loop's stats)
         # inboxes
         self._kin = RingInbox(maxlen=64)
@@ -894,6 +834,7 @@ class OperatorCore:
             elif res is PushResult.RESYNC:
                 c["remote_restarts"] += 1
         mismatch = False
+        twin_in_add = self._twin_in_add
         while True:
             rel = self.jitter.pop(now_ns)
             if rel is None:
@@ -908,12 +849,9 @@ class OperatorCore:
                 self._monitor_flags(item.monitor_intervening, item.holding, now_ns)
             if self._snapshot_pending:
                 continue
-            k = 3 * (self._twin_in_total % TWIN_IN_ROWS)
-            ring = self._twin_in
-            ring[k] = item.send_ns
-            ring[k + 1] = rel.arrival_ns if rel.arrival_ns is not None else now_ns
-            ring[k + 2] = now_ns
-            self._twin_in_total += 1
+            twin_in_add(
+                item.send_ns, rel.arrival_ns if rel.arrival_ns is not None else now_ns, now_ns
+            )
             observed = (
                 self.clock.to_local(item.send_ns)
                 if self.clock.has_estimate
@@ -1043,34 +981,16 @@ class OperatorCore:
     # -- outputs -------------------------------------------------------------------------
 
     def loop_a_ms(self) -> dict[str, float]:
-        import numpy as np
-
-        if not self.loop_a_ns:
-            return {"loop_a_p50_ms": math.nan, "loop_a_p99_ms": math.nan}
-        arr = np.asarray(self.loop_a_ns, dtype=float) / 1e6
-        p50, p99 = np.percentile(arr, [50, 99])
-        return {"loop_a_p50_ms": float(p50), "loop_a_p99_ms": float(p99)}
+        return loop_a_ms(self.loop_a_ns)
 
     def twin_in_rows(self) -> list[list[int]]:
         """Oldest first: per remote sample the twin took in, [remote send ns (remote
         clock), arrival ns, twin-update ns] (local clock) — loop B's last hops."""
-        total = self._twin_in_total
-        n = min(total, TWIN_IN_ROWS)
-        start = 0 if total <= TWIN_IN_ROWS else total % TWIN_IN_ROWS
-        ring = self._twin_in
-        out = []
-        for i in range(n):
-            k = 3 * ((start + i) % TWIN_IN_ROWS)
-            out.append([ring[k], ring[k + 1], ring[k + 2]])
-        return out
+        return self._twin_in.rows()
 
     def loop_a_sample_ms(self, n: int = 2000) -> list[float]:
         """At most ``n`` loop-A latencies (ms), spread evenly over the run (for CDFs)."""
-        values = list(self.loop_a_ns)
-        if len(values) > n:
-            step = (len(values) - 1) / (n - 1)
-            values = [values[round(i * step)] for i in range(n)]
-        return [v / 1e6 for v in values]
+        return loop_a_sample_ms(self.loop_a_ns, n)
 
     def stats(self) -> dict[str, Any]:
         js = self.jitter.stats()
