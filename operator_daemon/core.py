@@ -48,21 +48,18 @@ import logging
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
-import pybullet as p
-
 from operator_daemon.config import OperatorConfig
 from operator_daemon.devices import DeviceRecorder, DeviceState, HapticDevice, make_device
-from operator_daemon.envforce import env_force_magnitude
+from operator_daemon.envforce import TwinObstacles
 from operator_daemon.frames import Pose, Vec3
 from operator_daemon.ink import VirtualInk
 from operator_daemon.instrumentation import LOOP_A_ROWS, TwinInLog, loop_a_ms, loop_a_sample_ms
 from operator_daemon.modes import AxisLock, ControlMode, ModeMapper
 from operator_daemon.rendering import ForceSource, RenderResult, TwinRenderer
-from operator_daemon.twin import ApplyResult, Twin, TwinObject
+from operator_daemon.twin import ApplyResult, Twin
 from operator_daemon.updater import ModelUpdater
 from shared.arrivals import ArrivalLog
 from shared.binding import Announce, PeerBinding
@@ -122,23 +119,6 @@ class State(Enum):
     ALARM = "alarm"
 
 
-@dataclass(slots=True)
-class _Proximity:
-    """The nearest point of one obstacle, cached between PyBullet queries."""
-
-    object_id: int
-    point_m: Vec3
-    normal: Vec3  # unit, from the obstacle towards the device point
-
-
-def _cap(f: Vec3, limit: float) -> Vec3:
-    mag = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-    if mag <= limit:
-        return f
-    s = limit / mag
-    return (f[0] * s, f[1] * s, f[2] * s)
-
-
 class OperatorCore:
     """See the module doc. ``perf_clock`` (optional, e.g. ``time.monotonic_ns``) only
     instruments loop A; without it loop A is not measured."""
@@ -154,6 +134,41 @@ class OperatorCore:
         viz: VizSink | None = None,
     ) -> None:
         self.config = config
+        self.counters: dict[str, int] = dict.fromkeys(
+            (
+                "ticks",
+                "malformed_dropped",
+                "foreign_dropped",
+                "remote_samples",
+                "late",
+                "lost",
+                "model_applied",
+                "model_stale",
+                "gaps",
+                "gaps_dropped",
+                "snapshots_requested",
+                "snapshots_loaded",
+                "snapshot_failures",
+                "alarms",
+                "remote_restarts",
+                "unknown_objects",
+                "published",
+                "clock_probes",
+                "clock_replies",
+                "status_messages",
+                "status_sent",
+                "rejected_by_remote",
+                "remotes_rejected",
+                "unbound_dropped",
+                "implausible_dropped",
+                "monitor_interventions",
+                "motion_laws",
+                "bad_motion_laws",
+                "env_queries",
+                "mode_switches",
+            ),
+            0,
+        )
         self.transport = transport
         self.keys = Keys(config.session)
         # each instance's samples carry its own tag, announced with its epoch in SessionStart
@@ -183,17 +198,16 @@ class OperatorCore:
         self._raw_state: DeviceState | None = None
         self._mapped_last: tuple[Vec3, int] | None = None
         # environment force
-        ef = config.env_force
-        self._env_on = ef.enabled
-        self._env_max_n = self.device.max_force_n
-        self._env_every = max(1, round(ef.query_interval_ms))
-        self._env_cache: list[_Proximity] = []
-        self._env_obstacles: list[TwinObject] = []
-        self._env_generation = -1
-        self._env_shape = p.createCollisionShape(
-            p.GEOM_SPHERE, radius=1e-5, physicsClientId=self.twin.client
+        self._env_on = config.env_force.enabled
+        self.obstacles = TwinObstacles(
+            config.env_force,
+            self.twin,
+            self.device.max_force_n,
+            config.board_name,
+            lambda: self._board_id,
+            self.counters,
         )
-        self.env_force_n: Vec3 = (0.0, 0.0, 0.0)
+        self._env_add = self.obstacles.add
         self.force_out_n: Vec3 = (0.0, 0.0, 0.0)
         # remote monitor
         self.remote_status: Status | None = None
@@ -256,41 +270,6 @@ class OperatorCore:
         self._start_ns: int | None = None
         self._mismatch_since_ns: int | None = None
         self.last_result: RenderResult | None = None
-        self.counters: dict[str, int] = dict.fromkeys(
-            (
-                "ticks",
-                "malformed_dropped",
-                "foreign_dropped",
-                "remote_samples",
-                "late",
-                "lost",
-                "model_applied",
-                "model_stale",
-                "gaps",
-                "gaps_dropped",
-                "snapshots_requested",
-                "snapshots_loaded",
-                "snapshot_failures",
-                "alarms",
-                "remote_restarts",
-                "unknown_objects",
-                "published",
-                "clock_probes",
-                "clock_replies",
-                "status_messages",
-                "status_sent",
-                "rejected_by_remote",
-                "remotes_rejected",
-                "unbound_dropped",
-                "implausible_dropped",
-                "monitor_interventions",
-                "motion_laws",
-                "bad_motion_laws",
-                "env_queries",
-                "mode_switches",
-            ),
-            0,
-        )
 
     # -- helpers -------------------------------------------------------------------------
 
@@ -407,67 +386,6 @@ class OperatorCore:
 
     # -- environment force ---------------------------------------------------------------
 
-    def _is_obstacle(self, obj: TwinObject) -> bool:
-        ef = self.config.env_force
-        if obj.name == self.config.board_name or obj.object_id == self._board_id:
-            return False
-        if obj.name in ef.obstacle_names:
-            return True
-        return ef.obstacle_prefix is not None and obj.name.startswith(ef.obstacle_prefix)
-
-    def _env_query(self, pos: Vec3) -> None:
-        """Nearest points of the obstacles within reach (PyBullet, at a modest rate)."""
-        twin = self.twin
-        if self._env_generation != twin.generation:
-            self._env_generation = twin.generation
-            self._env_obstacles = [o for o in twin.objects.values() if self._is_obstacle(o)]
-        cache: list[_Proximity] = []
-        d_f = self.config.env_force.d_f_m
-        reach = 2.0 * d_f  # margin: the cached plane is used until the next query
-        for obj in self._env_obstacles:
-            if (
-                not math.isinf(obj.bound_radius_m)
-                and math.dist(pos, obj.position_m) - obj.bound_radius_m > reach
-            ):
-                continue
-            res = p.getClosestPoints(
-                bodyA=obj.body_id,
-                bodyB=-1,
-                distance=reach,
-                collisionShapeB=self._env_shape,
-                collisionShapePositionB=list(pos),
-                physicsClientId=twin.client,
-            )
-            self.counters["env_queries"] += 1
-            if not res:
-                continue
-            best = min(res, key=lambda r: r[8])
-            n = best[7]  # contact normal on B (the probe), pointing towards A (the obstacle)
-            norm = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
-            if norm < 1e-12:
-                continue
-            on_a = best[5]
-            cache.append(
-                _Proximity(
-                    obj.object_id,
-                    (on_a[0], on_a[1], on_a[2]),
-                    (-n[0] / norm, -n[1] / norm, -n[2] / norm),
-                )
-            )
-        self._env_cache = cache
-
-    def _env_force(self, pos: Vec3) -> Vec3:
-        """Σ F_max·exp(λ_F·d)·n over the cached obstacle planes, capped at the device's max."""
-        ef = self.config.env_force
-        fx = fy = fz = 0.0
-        for prox in self._env_cache:
-            a, n = prox.point_m, prox.normal
-            d = (pos[0] - a[0]) * n[0] + (pos[1] - a[1]) * n[1] + (pos[2] - a[2]) * n[2]
-            mag = env_force_magnitude(d, ef.F_max_n, ef.d_f_m)
-            if mag > 0.0:
-                fx, fy, fz = fx + mag * n[0], fy + mag * n[1], fz + mag * n[2]
-        return _cap((fx, fy, fz), self._env_max_n)
-
     def _buffer_model(self, msg: Any) -> None:
         """Keep ``msg`` for replay on top of the next snapshot (bounded; beyond, dropped)."""
         if len(self._buffered) < MAX_BUFFERED_MODEL:
@@ -560,17 +478,9 @@ class OperatorCore:
             result = RenderResult((0.0, 0.0, 0.0), state.position_m, None)
         force = result.force_n
         if self._env_on and running and state.engaged:
-            if self._ticks % self._env_every == 0 or self._env_generation != self.twin.generation:
-                self._env_query(state.position_m)
-            env = self._env_force(state.position_m)
-            self.env_force_n = env
-            if env[0] or env[1] or env[2]:
-                force = _cap(
-                    (force[0] + env[0], force[1] + env[1], force[2] + env[2]), self._env_max_n
-                )
-        elif self._env_cache:
-            self._env_cache = []
-            self.env_force_n = (0.0, 0.0, 0.0)
+            force = self._env_add(force, state.position_m, self._ticks)
+        elif self.obstacles.nearest:
+            self.obstacles.clear()
         self.device.write_force(force, now_ns)
         self.force_out_n = force
         if perf is not None:
@@ -979,6 +889,11 @@ class OperatorCore:
                 self.viz.scalar(f"operator/{name}", values[name], now_ns)
 
     # -- outputs -------------------------------------------------------------------------
+
+    @property
+    def env_force_n(self) -> Vec3:
+        """The environment force of the last tick (zero when off)."""
+        return self.obstacles.force_n
 
     def loop_a_ms(self) -> dict[str, float]:
         return loop_a_ms(self.loop_a_ns)

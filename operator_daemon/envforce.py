@@ -11,19 +11,30 @@ force points along the obstacle normal (from the obstacle towards the device poi
 obstacles given as (distance, normal) pairs — from python-fcl's nearest points or PyBullet's
 ``getClosestPoints`` (:func:`closest_from_pybullet`) — and clamps the sum to the device's
 maximum force. The caller adds the result to the rendered contact force (and clamps the total).
+
+:class:`TwinObstacles` is the operator core's use of the law on its twin (operator config
+``env_force``): PyBullet nearest points of the twin's obstacles at a modest rate, the distance
+to each cached tangent plane every tick in between.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, model_validator
 
+from operator_daemon.frames import Vec3
 from shared.config import Frozen
+
+if TYPE_CHECKING:
+    from operator_daemon.config import EnvForceSettings
+    from operator_daemon.twin import Twin, TwinObject
 
 NOTICEABLE_FORCE_N = 0.25
 
@@ -118,3 +129,135 @@ def closest_from_pybullet(
         best = min(points, key=lambda pt: pt[8])
         out.append((float(best[8]), np.asarray(best[7], dtype=float)))
     return out
+
+
+@dataclass(slots=True)
+class Proximity:
+    """The nearest point of one obstacle, cached between PyBullet queries."""
+
+    object_id: int
+    point_m: Vec3
+    normal: Vec3  # unit, from the obstacle towards the device point
+
+
+def cap_force(f: Vec3, limit: float) -> Vec3:
+    """``f`` scaled down (direction kept) to a norm of at most ``limit`` (plain tuples, for
+    the tick's hot path)."""
+    mag = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+    if mag <= limit:
+        return f
+    s = limit / mag
+    return (f[0] * s, f[1] * s, f[2] * s)
+
+
+class TwinObstacles:
+    """Environment force from the twin: near twin objects flagged as obstacles the device gets
+    F_max·exp(λ_F·d) along the obstacle normal on top of the rendered contact force, the sum
+    capped at the device's maximum.
+
+    Obstacles are the objects ``settings`` names or prefixes, never the board (``board_name``,
+    or the id ``board_id()`` returns); the list is rebuilt when the twin's bodies change.
+    PyBullet is asked for the nearest points every ``query_interval_ms`` ticks and whenever
+    the twin's bodies change (each query counted as ``env_queries`` in ``counters``); in
+    between the distance is taken to the cached tangent planes (:attr:`nearest`)."""
+
+    def __init__(
+        self,
+        settings: EnvForceSettings,
+        twin: Twin,
+        max_force_n: float,
+        board_name: str,
+        board_id: Callable[[], int | None],
+        counters: dict[str, int],
+    ) -> None:
+        self._settings = settings
+        self._twin = twin
+        self._max_n = max_force_n
+        self._board_name = board_name
+        self._board_id = board_id
+        self._counters = counters
+        self._every = max(1, round(settings.query_interval_ms))
+        self.nearest: list[Proximity] = []
+        self._obstacles: list[TwinObject] = []
+        self._generation = -1
+        self._shape = p.createCollisionShape(
+            p.GEOM_SPHERE, radius=1e-5, physicsClientId=twin.client
+        )
+        self.force_n: Vec3 = (0.0, 0.0, 0.0)  # the environment force of the last tick
+
+    def add(self, force: Vec3, pos: Vec3, ticks: int) -> Vec3:
+        """``force`` plus the environment force at ``pos`` (kept in :attr:`force_n`), capped at
+        the device's maximum; PyBullet is queried first when ``ticks`` says it is time."""
+        if ticks % self._every == 0 or self._generation != self._twin.generation:
+            self._query(pos)
+        env = self._force(pos)
+        self.force_n = env
+        if env[0] or env[1] or env[2]:
+            return cap_force((force[0] + env[0], force[1] + env[1], force[2] + env[2]), self._max_n)
+        return force
+
+    def clear(self) -> None:
+        """Off (not running, or not engaged): no planes, no force."""
+        self.nearest = []
+        self.force_n = (0.0, 0.0, 0.0)
+
+    def _is_obstacle(self, obj: TwinObject) -> bool:
+        ef = self._settings
+        if obj.name == self._board_name or obj.object_id == self._board_id():
+            return False
+        if obj.name in ef.obstacle_names:
+            return True
+        return ef.obstacle_prefix is not None and obj.name.startswith(ef.obstacle_prefix)
+
+    def _query(self, pos: Vec3) -> None:
+        """Nearest points of the obstacles within reach (PyBullet, at a modest rate)."""
+        twin = self._twin
+        if self._generation != twin.generation:
+            self._generation = twin.generation
+            self._obstacles = [o for o in twin.objects.values() if self._is_obstacle(o)]
+        cache: list[Proximity] = []
+        d_f = self._settings.d_f_m
+        reach = 2.0 * d_f  # margin: the cached plane is used until the next query
+        for obj in self._obstacles:
+            if (
+                not math.isinf(obj.bound_radius_m)
+                and math.dist(pos, obj.position_m) - obj.bound_radius_m > reach
+            ):
+                continue
+            res = p.getClosestPoints(
+                bodyA=obj.body_id,
+                bodyB=-1,
+                distance=reach,
+                collisionShapeB=self._shape,
+                collisionShapePositionB=list(pos),
+                physicsClientId=twin.client,
+            )
+            self._counters["env_queries"] += 1
+            if not res:
+                continue
+            best = min(res, key=lambda r: r[8])
+            n = best[7]  # contact normal on B (the probe), pointing towards A (the obstacle)
+            norm = math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+            if norm < 1e-12:
+                continue
+            on_a = best[5]
+            cache.append(
+                Proximity(
+                    obj.object_id,
+                    (on_a[0], on_a[1], on_a[2]),
+                    (-n[0] / norm, -n[1] / norm, -n[2] / norm),
+                )
+            )
+        self.nearest = cache
+
+    def _force(self, pos: Vec3) -> Vec3:
+        """Σ F_max·exp(λ_F·d)·n over the cached obstacle planes, capped at the device's max."""
+        ef = self._settings
+        fx = fy = fz = 0.0
+        for prox in self.nearest:
+            a, n = prox.point_m, prox.normal
+            d = (pos[0] - a[0]) * n[0] + (pos[1] - a[1]) * n[1] + (pos[2] - a[2]) * n[2]
+            mag = env_force_magnitude(d, ef.F_max_n, ef.d_f_m)
+            if mag > 0.0:
+                fx, fy, fz = fx + mag * n[0], fy + mag * n[1], fz + mag * n[2]
+        return cap_force((fx, fy, fz), self._max_n)

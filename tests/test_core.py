@@ -319,7 +319,7 @@ def test_environment_force_is_capped_at_the_device_maximum_with_two_obstacles() 
         f = dev.forces[-1]
         assert math.sqrt(sum(c * c for c in f)) <= 10.0 + 1e-9
         assert f[2] > 0.0  # the nearer block wins
-        assert len(core._env_cache) == 2
+        assert len(core.obstacles.nearest) == 2
     finally:
         core.close()
 
