@@ -281,22 +281,23 @@ def _json_safe(value: Any) -> Any:
 
 class KinematicTap:
     """When each forwarded UDP datagram that ends in a teleop kinematic sample was handed to
-    the socket (``CLOCK_MONOTONIC`` ns, right after ``send`` returned), with the sample's kind
-    and sequence number, per direction. On one host the daemons' arrival stamps are on the
+    the socket (``CLOCK_MONOTONIC`` ns, right after ``send`` returned) and when the emulator
+    read it from its socket (``received_ns``), with the sample's kind and sequence number,
+    per direction. On one host the daemons' arrival stamps are on the
     same clock, so joining them by (kind, seq) gives the time a sample spent between the
     socket and the daemon (``teleop-bench demo`` reports it). Bounded: the last ``capacity``
     per direction."""
 
     def __init__(self, capacity: int = 120_000) -> None:
-        self._rows: dict[str, deque[tuple[int, int, int]]] = {
+        self._rows: dict[str, deque[tuple[int, int, int, int]]] = {
             "a_to_b": deque(maxlen=capacity),
             "b_to_a": deque(maxlen=capacity),
         }
 
-    def record(self, direction: str, data: bytes, sent_ns: int) -> None:
+    def record(self, direction: str, data: bytes, sent_ns: int, received_ns: int = 0) -> None:
         found = find_sample_tail(data)
         if found is not None:
-            self._rows[direction].append((found[0], found[2], sent_ns))
+            self._rows[direction].append((found[0], found[2], sent_ns, received_ns))
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -304,6 +305,7 @@ class KinematicTap:
                 "kind": [r[0] for r in rows],
                 "seq": [r[1] for r in rows],
                 "sent_ns": [r[2] for r in rows],
+                "received_ns": [r[3] for r in rows],
             }
             for d, rows in self._rows.items()
         }
@@ -468,6 +470,8 @@ def _sender(
     tap: KinematicTap | None = None,
     direction: str = "a_to_b",
 ) -> Callable[[], None]:
+    received_ns = time.monotonic_ns()  # made right after the datagram was read
+
     def run() -> None:
         try:
             send(data)
@@ -475,7 +479,7 @@ def _sender(
             flow.send_errors += 1
             return
         if tap is not None:
-            tap.record(direction, data, time.monotonic_ns())
+            tap.record(direction, data, time.monotonic_ns(), received_ns)
 
     return run
 

@@ -77,11 +77,16 @@ def test_datagrams_without_a_sample_give_none() -> None:
 
 def test_tap_records_only_kinematic_datagrams_per_direction() -> None:
     tap = KinematicTap(capacity=2)
-    tap.record("a_to_b", b"hdr" + _op(5, 1), 100)
-    tap.record("a_to_b", b"not a sample", 110)
-    tap.record("b_to_a", b"hdr" + _remote(6, 2, True, False), 120)
-    tap.record("a_to_b", b"hdr" + _op(7, 1), 130)
-    tap.record("a_to_b", b"hdr" + _op(8, 1), 140)  # capacity 2: the oldest goes
+    tap.record("a_to_b", b"hdr" + _op(5, 1), 100, 90)
+    tap.record("a_to_b", b"not a sample", 110, 100)
+    tap.record("b_to_a", b"hdr" + _remote(6, 2, True, False), 120, 101)
+    tap.record("a_to_b", b"hdr" + _op(7, 1), 130, 125)
+    tap.record("a_to_b", b"hdr" + _op(8, 1), 140, 131)  # capacity 2: the oldest goes
     j = tap.to_json()
-    assert j["a_to_b"] == {"kind": [1, 1], "seq": [7, 8], "sent_ns": [130, 140]}
-    assert j["b_to_a"] == {"kind": [2], "seq": [6], "sent_ns": [120]}
+    assert j["a_to_b"] == {
+        "kind": [1, 1],
+        "seq": [7, 8],
+        "sent_ns": [130, 140],
+        "received_ns": [125, 131],
+    }
+    assert j["b_to_a"] == {"kind": [2], "seq": [6], "sent_ns": [120], "received_ns": [101]}
