@@ -57,7 +57,7 @@ from operator_daemon.envforce import TwinObstacles
 from operator_daemon.frames import Pose, Vec3
 from operator_daemon.ink import VirtualInk
 from operator_daemon.instrumentation import LOOP_A_ROWS, TwinInLog, loop_a_ms, loop_a_sample_ms
-from operator_daemon.modes import AxisLock, ControlMode, ModeMapper
+from operator_daemon.modes import AxisLock, ControlMode, ModeMapper, ModeStage
 from operator_daemon.rendering import ForceSource, RenderResult, TwinRenderer
 from operator_daemon.twin import ApplyResult, Twin
 from operator_daemon.updater import ModelUpdater
@@ -192,11 +192,8 @@ class OperatorCore:
         self.updater = ModelUpdater(config.updater)
         # control modes: the identity until a mode or lock switch (direct, no lock)
         self.modes = ModeMapper(config.modes)
-        self._modes_identity = (
-            config.modes.mode == ControlMode.DIRECT and config.modes.lock == AxisLock.NONE
-        )
-        self._raw_state: DeviceState | None = None
-        self._mapped_last: tuple[Vec3, int] | None = None
+        self._mode_stage = ModeStage(self.modes, self.counters)
+        self._map = self._mode_stage.map
         # environment force
         self._env_on = config.env_force.enabled
         self.obstacles = TwinObstacles(
@@ -329,62 +326,15 @@ class OperatorCore:
 
     # -- control modes -------------------------------------------------------------------
 
-    def _leave_identity(self) -> None:
-        if self._modes_identity:
-            self._modes_identity = False
-            raw = self._raw_state
-            if raw is not None:
-                self.modes.reset(raw.position_m, raw.orientation_xyzw)
-
     def set_mode(self, mode: ControlMode | str, now_ns: int) -> None:
         """Switch the control mode at run time (re-anchors: the target does not jump)."""
-        new = ControlMode(mode)
-        if new == self.modes.mode and self._modes_identity:
-            return
-        self._leave_identity()
-        if new != self.modes.mode:
-            self.counters["mode_switches"] += 1
-            log.info("control mode %s -> %s", self.modes.mode.value, new.value)
-        self.modes.set_mode(new, now_ns)
+        self._mode_stage.set_mode(mode, now_ns)
 
     def set_lock(self, lock: AxisLock | str) -> None:
         """Change the axis lock at run time (re-anchors like a mode switch)."""
-        new = AxisLock(lock)
-        if new == self.modes.lock and self._modes_identity:
-            return
-        self._leave_identity()
-        if new != self.modes.lock:
-            self.counters["mode_switches"] += 1
-            log.info("axis lock %s -> %s", self.modes.lock.value, new.value)
-        self.modes.set_lock(new)
+        self._mode_stage.set_lock(lock)
 
-    def _map(self, state: DeviceState, now_ns: int) -> DeviceState:
-        """The device reading mapped by the control mode (the identity in plain direct)."""
-        self._raw_state = state
-        if self._modes_identity:
-            return state
-        pos, quat, active = self.modes.update(
-            state.position_m, state.orientation_xyzw, state.engaged, now_ns
-        )
-        tp: Vec3 = (float(pos[0]), float(pos[1]), float(pos[2]))
-        vel: Vec3 = (0.0, 0.0, 0.0)
-        last = self._mapped_last
-        if active and last is not None and now_ns > last[1]:
-            inv = 1e9 / (now_ns - last[1])
-            lp = last[0]
-            vel = ((tp[0] - lp[0]) * inv, (tp[1] - lp[1]) * inv, (tp[2] - lp[2]) * inv)
-        self._mapped_last = (tp, now_ns)
-        return DeviceState(
-            tp,
-            (float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])),
-            vel,
-            state.buttons,
-            active,
-            state.sample_ns,
-            state.seq,
-        )
-
-    # -- environment force ---------------------------------------------------------------
+    # -- model updates -------------------------------------------------------------------
 
     def _buffer_model(self, msg: Any) -> None:
         """Keep ``msg`` for replay on top of the next snapshot (bounded; beyond, dropped)."""
@@ -948,7 +898,7 @@ class OperatorCore:
             "modes": {
                 "mode": self.modes.mode.value,
                 "lock": self.modes.lock.value,
-                "identity": self._modes_identity,
+                "identity": self._mode_stage.identity,
             },
             "env_force_n": list(self.env_force_n),
             "monitor": {

@@ -21,10 +21,15 @@ or lock while engaged re-anchors at the current pose: no jump. Axis locks
 (:class:`AxisLock`) restrict each step's change of the target: translation only, rotation only,
 or translation along the target's tool z axis only. (Spec 03's "last joint only" lock is a
 joint-space lock and belongs to the robot side; it is not a pose mapping.)
+
+:class:`ModeStage` is the operator core's use of the mapper: it sits between the device
+reading and everything the core renders and publishes, and is the identity (costing nothing)
+until a mode or lock is switched from plain direct.
 """
 
 from __future__ import annotations
 
+import logging
 from enum import StrEnum
 
 import numpy as np
@@ -32,9 +37,12 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
 from scipy.spatial.transform import Rotation
 
+from operator_daemon.devices import DeviceState
+from operator_daemon.frames import Vec3
 from shared.config import Frozen
 
 Vec = NDArray[np.float64]
+log = logging.getLogger("operator_daemon.core")  # switches are the operator core's events
 
 
 class ControlMode(StrEnum):
@@ -197,3 +205,77 @@ class ModeMapper:
         else:  # tool z only: the position change projected on the target's z axis
             z = self._target_rot.apply([0.0, 0.0, 1.0])
             self._target_pos = self._target_pos + float(np.dot(prop_pos - self._target_pos, z)) * z
+
+
+class ModeStage:
+    """The :class:`ModeMapper` applied to device readings, for the operator core.
+
+    Plain direct (the MMT default, no lock) is the identity: :meth:`map` hands the reading
+    back untouched until the first switch. A switch (:meth:`set_mode`, :meth:`set_lock`;
+    counted as ``mode_switches`` in ``counters``) leaves the identity by re-anchoring the
+    mapper at the last raw reading, so the target does not jump. Mapped readings carry the
+    target's velocity by finite difference over the ticks it was active."""
+
+    def __init__(self, mapper: ModeMapper, counters: dict[str, int]) -> None:
+        self.mapper = mapper
+        self._counters = counters
+        self.identity = mapper.mode == ControlMode.DIRECT and mapper.lock == AxisLock.NONE
+        self._raw_state: DeviceState | None = None
+        self._mapped_last: tuple[Vec3, int] | None = None
+
+    def _leave_identity(self) -> None:
+        if self.identity:
+            self.identity = False
+            raw = self._raw_state
+            if raw is not None:
+                self.mapper.reset(raw.position_m, raw.orientation_xyzw)
+
+    def set_mode(self, mode: ControlMode | str, now_ns: int) -> None:
+        """Switch the control mode at run time (re-anchors: the target does not jump)."""
+        new = ControlMode(mode)
+        modes = self.mapper
+        if new == modes.mode and self.identity:
+            return
+        self._leave_identity()
+        if new != modes.mode:
+            self._counters["mode_switches"] += 1
+            log.info("control mode %s -> %s", modes.mode.value, new.value)
+        modes.set_mode(new, now_ns)
+
+    def set_lock(self, lock: AxisLock | str) -> None:
+        """Change the axis lock at run time (re-anchors like a mode switch)."""
+        new = AxisLock(lock)
+        modes = self.mapper
+        if new == modes.lock and self.identity:
+            return
+        self._leave_identity()
+        if new != modes.lock:
+            self._counters["mode_switches"] += 1
+            log.info("axis lock %s -> %s", modes.lock.value, new.value)
+        modes.set_lock(new)
+
+    def map(self, state: DeviceState, now_ns: int) -> DeviceState:
+        """The device reading mapped by the control mode (the identity in plain direct)."""
+        self._raw_state = state
+        if self.identity:
+            return state
+        pos, quat, active = self.mapper.update(
+            state.position_m, state.orientation_xyzw, state.engaged, now_ns
+        )
+        tp: Vec3 = (float(pos[0]), float(pos[1]), float(pos[2]))
+        vel: Vec3 = (0.0, 0.0, 0.0)
+        last = self._mapped_last
+        if active and last is not None and now_ns > last[1]:
+            inv = 1e9 / (now_ns - last[1])
+            lp = last[0]
+            vel = ((tp[0] - lp[0]) * inv, (tp[1] - lp[1]) * inv, (tp[2] - lp[2]) * inv)
+        self._mapped_last = (tp, now_ns)
+        return DeviceState(
+            tp,
+            (float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])),
+            vel,
+            state.buttons,
+            active,
+            state.sample_ns,
+            state.seq,
+        )
