@@ -57,18 +57,18 @@ from operator_daemon.envforce import TwinObstacles
 from operator_daemon.frames import Pose, Vec3
 from operator_daemon.ink import VirtualInk
 from operator_daemon.instrumentation import LOOP_A_ROWS, TwinInLog, loop_a_ms, loop_a_sample_ms
+from operator_daemon.modelsync import ModelSync
 from operator_daemon.modes import AxisLock, ControlMode, ModeMapper, ModeStage
 from operator_daemon.rendering import ForceSource, RenderResult, TwinRenderer
-from operator_daemon.twin import ApplyResult, Twin
+from operator_daemon.twin import Twin
 from operator_daemon.updater import ModelUpdater
 from shared.arrivals import ArrivalLog
 from shared.binding import Announce, PeerBinding
 from shared.clock import ClockFilter, EchoRtt, RttEstimator
-from shared.errors import SceneError, WireError
+from shared.errors import WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats, overload_values
-from shared.motion import parse_motion
 from shared.plausibility import PlausibilityGate
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
 from shared.viz import VizSink
@@ -86,15 +86,9 @@ from shared.wire.messages import (
     ROLE_REMOTE,
     ClockProbe,
     ClockReply,
-    GeometryUpdate,
     Heartbeat,
-    ImpedanceUpdate,
-    ObjectAdded,
-    ObjectRemoved,
-    SceneSnapshot,
     SessionStart,
     SessionStop,
-    SnapshotRequest,
     Status,
     decode_expected,
     decode_message,
@@ -102,8 +96,6 @@ from shared.wire.messages import (
 )
 
 MS = 1_000_000
-MAX_BUFFERED_MODEL = 100_000  # model messages kept while a snapshot is pending
-GAP_BACKOFF_MAX_MS = 10_000.0  # longest wait between gap-triggered snapshot requests
 DOMAIN = "operator"
 FORCE_ARROW_M_PER_N = 0.02  # the view draws 1 N as a 2 cm arrow
 log = logging.getLogger(__name__)
@@ -239,7 +231,6 @@ class OperatorCore:
         self._model = FifoInbox()
         self._control = FifoInbox()
         self._status = FifoInbox()
-        self._snap_replies: deque[list[bytes]] = deque()
         self._subs = [
             transport.subscribe(self.keys.remote_kinematics, self._kin),
             transport.subscribe(self.keys.model_updates, self._model),
@@ -249,6 +240,18 @@ class OperatorCore:
         self._pub_kin = transport.publisher(self.keys.operator_kinematics, DataClass.KINEMATIC)
         self._pub_ctl = transport.publisher(self.keys.operator_control, DataClass.CONTROL)
         self._pub_status = transport.publisher(self.keys.operator_status, DataClass.CONTROL)
+        self._sync = ModelSync(
+            config,
+            transport,
+            self.keys,
+            self.twin,
+            self.updater,
+            self._model,
+            self.counters,
+            self._snapshot_loaded,
+        )
+        self._drain_model = self._sync.drain
+        self._watch_unknown = self._sync.watch_unknown
         # state
         self.state = State.WAITING
         self._seq = 0
@@ -257,15 +260,8 @@ class OperatorCore:
         self._probes: dict[int, int] = {}
         self._hb_seq = 0
         self._epoch: int | None = None
-        self._epoch_local = 0
-        self._snapshot_pending = False
-        self._snapshot_due_ns: int | None = 0  # late join: fetch at the first tick
-        self._buffered: list[Any] = []
-        self._gap_backoff_ms = 0.0  # wait before the next gap-triggered snapshot (grows)
-        self._gap_request_after_ns = 0
         self._last_remote_ns: int | None = None
         self._start_ns: int | None = None
-        self._mismatch_since_ns: int | None = None
         self.last_result: RenderResult | None = None
 
     # -- helpers -------------------------------------------------------------------------
@@ -280,49 +276,10 @@ class OperatorCore:
             bid = self._board_id = obj.object_id
         return self.twin.surface_frame(bid)
 
-    def _request_snapshot(self, now_ns: int, reason: str) -> None:
-        if self._snapshot_pending:
-            return
-        self._snapshot_pending = True
-        self._snapshot_due_ns = None
-        self.counters["snapshots_requested"] += 1
-        replies = self._snap_replies
-        self.transport.request(
-            self.keys.model_snapshot,
-            encode_message(SnapshotRequest(None)),
-            replies.append,
-            timeout_s=self.config.snapshot_timeout_s,
-        )
-
-    def _load_snapshot(self, snap: SceneSnapshot, now_ns: int) -> None:
-        self.twin.load_snapshot(snap)
-        self.updater.clear()
-        for obj in self.twin.objects.values():
-            self.updater.add_object(obj.object_id, obj.position_m, obj.orientation_xyzw)
-            self._set_motion(obj.object_id, obj.motion)
+    def _snapshot_loaded(self) -> None:
+        """A snapshot rebuilt the twin: the proxy and the board are the old twin's."""
         self.force_source.reset()
         self._board_id = None
-        self.counters["snapshots_loaded"] += 1
-        buffered, self._buffered = self._buffered, []
-        gaps = self.counters["gaps_dropped"]
-        for msg in buffered:
-            self._apply_model(msg, now_ns, replay=True)
-        if self.counters["gaps_dropped"] == gaps:
-            self._gap_backoff_ms = 0.0  # the snapshot closed every gap: recovery worked
-
-    def _set_motion(self, object_id: int, motion: dict[str, Any] | None) -> None:
-        if motion is None:
-            self.updater.set_motion(object_id, None)
-            return
-        try:
-            law = parse_motion(motion, f"object {object_id} motion")
-        except SceneError as err:
-            self.counters["bad_motion_laws"] += 1
-            log.warning("ignoring the motion law: %s", err)
-            self.updater.set_motion(object_id, None)
-            return
-        self.counters["motion_laws"] += 1
-        self.updater.set_motion(object_id, law)
 
     # -- control modes -------------------------------------------------------------------
 
@@ -333,52 +290,6 @@ class OperatorCore:
     def set_lock(self, lock: AxisLock | str) -> None:
         """Change the axis lock at run time (re-anchors like a mode switch)."""
         self._mode_stage.set_lock(lock)
-
-    # -- model updates -------------------------------------------------------------------
-
-    def _buffer_model(self, msg: Any) -> None:
-        """Keep ``msg`` for replay on top of the next snapshot (bounded; beyond, dropped)."""
-        if len(self._buffered) < MAX_BUFFERED_MODEL:
-            self._buffered.append(msg)
-        else:
-            self.counters["gaps_dropped"] += 1
-
-    def _apply_model(self, msg: Any, now_ns: int, *, replay: bool = False) -> None:
-        """Fold one model message into the twin. A version gap buffers the message and asks
-        for one snapshot; a message that still gaps when replayed on top of the snapshot that
-        answered is dropped (counted ``gaps_dropped``), never buffered again, and the next
-        gap-triggered snapshot waits an exponentially growing back-off (so a message whose
-        version no snapshot will ever reach cannot start a request storm); a gap during the
-        back-off is buffered and recovered by one request when it ends."""
-        if self._snapshot_pending:
-            self._buffer_model(msg)
-            return
-        res = self.twin.apply(msg)
-        if res is ApplyResult.APPLIED:
-            self.counters["model_applied"] += 1
-            if isinstance(msg, ObjectAdded):
-                self.updater.add_object(msg.object_id, msg.position_m, msg.orientation_xyzw)
-                self._set_motion(msg.object_id, msg.motion)
-            elif isinstance(msg, ObjectRemoved):
-                self.updater.remove_object(msg.object_id)
-        elif res is ApplyResult.STALE:
-            self.counters["model_stale"] += 1
-        else:
-            self.counters["gaps"] += 1
-            if replay:  # still a gap on top of the snapshot that answered for it
-                self.counters["gaps_dropped"] += 1
-                self._gap_backoff_ms = min(
-                    GAP_BACKOFF_MAX_MS,
-                    max(self.config.snapshot_retry_ms, 2.0 * self._gap_backoff_ms),
-                )
-                self._gap_request_after_ns = now_ns + int(self._gap_backoff_ms * MS)
-                return
-            self._buffer_model(msg)
-            if now_ns < self._gap_request_after_ns:  # backing off: one request when it ends
-                if self._snapshot_due_ns is None:
-                    self._snapshot_due_ns = self._gap_request_after_ns
-                return
-            self._request_snapshot(now_ns, "gap")
 
     # -- the tick ------------------------------------------------------------------------
 
@@ -609,48 +520,8 @@ class OperatorCore:
             # a restarted remote (the old one silent, or gone with a SessionStop)
             self.counters["remote_restarts"] += 1
             self.jitter.reset()
-            self._snapshot_pending = False
-            self._request_snapshot(now_ns, "restart")
+            self._sync.restart(now_ns)
         self._epoch = epoch
-
-    def _drain_model(self, now_ns: int) -> None:
-        for replies in self._snap_replies_drain():
-            self._snapshot_pending = False
-            snap = None
-            for payload in replies:
-                try:
-                    m = decode_message(payload)
-                except WireError:
-                    self.counters["malformed_dropped"] += 1
-                    continue
-                if isinstance(m, SceneSnapshot):
-                    snap = m
-                    break
-            if snap is None:
-                self.counters["snapshot_failures"] += 1
-                self._snapshot_due_ns = now_ns + int(self.config.snapshot_retry_ms * MS)
-            else:
-                self._load_snapshot(snap, now_ns)
-        if self._snapshot_due_ns is not None and now_ns >= self._snapshot_due_ns:
-            self._request_snapshot(now_ns, "late-join")
-        for rec in self._model.drain():
-            try:
-                msg = decode_message(rec.payload)
-            except WireError:
-                self.counters["malformed_dropped"] += 1
-                continue
-            if isinstance(msg, (ObjectAdded, ObjectRemoved, GeometryUpdate, ImpedanceUpdate)):
-                self._apply_model(msg, now_ns)
-            elif isinstance(msg, SceneSnapshot):
-                self._load_snapshot(msg, now_ns)
-            else:
-                self.counters["malformed_dropped"] += 1
-
-    def _snap_replies_drain(self) -> list[list[bytes]]:
-        out = []
-        while self._snap_replies:
-            out.append(self._snap_replies.popleft())
-        return out
 
     def _drain_kinematics(self, now_ns: int) -> None:
         c = self.counters
@@ -695,6 +566,7 @@ class OperatorCore:
                 c["remote_restarts"] += 1
         mismatch = False
         twin_in_add = self._twin_in_add
+        snapshot_pending = self._sync.snapshot_pending  # a snapshot will replace the twin
         while True:
             rel = self.jitter.pop(now_ns)
             if rel is None:
@@ -707,7 +579,7 @@ class OperatorCore:
                 or item.holding is not self.remote_holding
             ):
                 self._monitor_flags(item.monitor_intervening, item.holding, now_ns)
-            if self._snapshot_pending:
+            if snapshot_pending:
                 continue
             twin_in_add(
                 item.send_ns, rel.arrival_ns if rel.arrival_ns is not None else now_ns, now_ns
@@ -728,15 +600,7 @@ class OperatorCore:
                 )
         # an object the twin does not know, or a version it does not have, for more than
         # 100 ms (model updates may simply be in flight) → fetch a snapshot
-        if mismatch and self.state is not State.WAITING:
-            if self._mismatch_since_ns is None:
-                self._mismatch_since_ns = now_ns
-            elif now_ns - self._mismatch_since_ns > 100 * MS:
-                c["unknown_objects"] += 1
-                self._mismatch_since_ns = None
-                self._request_snapshot(now_ns, "unknown object")
-        elif not mismatch:
-            self._mismatch_since_ns = None
+        self._watch_unknown(mismatch, now_ns, self.state is State.WAITING)
 
     def _update_state(self, now_ns: int) -> None:
         if self.twin.scene_version is None and not self.twin.objects:
