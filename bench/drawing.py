@@ -28,6 +28,7 @@ import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -148,6 +149,88 @@ def _predictions(text: str) -> list[str]:
         if x not in PREDICTIONS:
             raise ConfigError(f"--prediction takes {', '.join(PREDICTIONS)}; got {x!r}")
     return out
+
+
+# the figures whose run-to-run spread the sweep reports (``--repeats``)
+REPEAT_FIELDS = ("paired_mean_error_mm", "coverage_2mm_pct", "max_error_mm")
+
+
+def _random(c: Condition) -> bool:
+    """Whether the seed changes the condition's run: observer noise, link loss or jitter
+    drawn from the seed, or a random-walk board. Without them a simulated run is
+    deterministic (the same figures on every rerun, whatever the seed)."""
+    return bool(
+        c.observer_position_noise_m
+        or c.observer_orientation_noise_deg
+        or c.loss_pct
+        or c.board.profile == "random-walk"
+        or c.profile != "ideal"
+    )
+
+
+def repeat_conditions(conds: Sequence[Condition], repeats: int) -> list[Condition]:
+    """The extra runs of ``--repeats``: each loss-free condition the seed changes, again with
+    the next ``repeats − 1`` seeds (the lossy E4 rows are one run each)."""
+    return [
+        replace(c, seed=c.seed + i)
+        for c in conds
+        if _random(c) and not c.loss_pct
+        for i in range(1, repeats)
+    ]
+
+
+def _cell_key(r: Mapping[str, Any]) -> tuple[Any, ...]:
+    return tuple(
+        r.get(k)
+        for k in (
+            "mode",
+            "pattern",
+            "board_profile",
+            "observer_noise_mm",
+            "observer_noise_deg",
+            "network_delay_ms",
+            "measurement_delay_ms",
+            "loss_pct",
+            "loss_model",
+            "profile",
+            "both_directions",
+            "algorithm",
+            "prediction",
+        )
+    )
+
+
+def merge_repeats(rows: Sequence[dict[str, Any]], base_seed: int) -> list[dict[str, Any]]:
+    """Each condition's row (the ``base_seed`` run) with its repeats folded in: per field of
+    :data:`REPEAT_FIELDS` the values over the seeds (``<field>_runs``) and their range
+    (``<field>_lo`` / ``<field>_hi``); the repeat rows themselves are dropped."""
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(_cell_key(r), []).append(r)
+    out: list[dict[str, Any]] = []
+    for r in rows:
+        if r.get("seed") != base_seed:
+            continue
+        runs = sorted(groups[_cell_key(r)], key=lambda x: int(x.get("seed") or 0))
+        if len(runs) > 1:
+            r["repeats"] = len(runs)
+            r["seeds"] = [x.get("seed") for x in runs]
+            for f in REPEAT_FIELDS:
+                vals = [finite(x.get(f)) for x in runs]
+                r[f"{f}_runs"] = vals
+                known = [v for v in vals if v is not None]
+                r[f"{f}_lo"] = min(known, default=None)
+                r[f"{f}_hi"] = max(known, default=None)
+        out.append(r)
+    return out
+
+
+def spread_text(row: Mapping[str, Any], field: str = "paired_mean_error_mm") -> str:
+    """``lo–hi over N seeds`` of a repeated row's field, or "one run"."""
+    lo, hi = finite(row.get(f"{field}_lo")), finite(row.get(f"{field}_hi"))
+    if lo is None or hi is None:
+        return "one run"
+    return f"{lo:.3f}–{hi:.3f} over {row.get('repeats')} seeds"
 
 
 def _noise_levels(text: str) -> list[bool]:
@@ -271,6 +354,13 @@ def baseline_cells(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         bases = {k: v for k, v in by.items() if k != "algorithm" and _err(v) is not None}
         best = min(bases, key=lambda k: _err(bases[k]) or math.inf, default=None)
         a, b = _err(alg), _err(bases[best]) if best else None
+        # per seed of a repeated cell: the best baseline's error over the algorithm's
+        ratios: list[float] = []
+        runs_a = (alg or {}).get("paired_mean_error_mm_runs") or []
+        runs_b = (bases[best].get("paired_mean_error_mm_runs") if best else None) or []
+        for ea, eb in zip(runs_a, runs_b, strict=False):
+            if ea is not None and eb is not None and ea > 0:
+                ratios.append(eb / ea)
         out.append(
             {
                 "board_profile": board,
@@ -281,6 +371,8 @@ def baseline_cells(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
                 "baselines": by,
                 "best": best,
                 "ratio": None if a is None or b is None or a <= 0 else b / a,
+                "ratio_lo": min(ratios, default=None) if len(ratios) > 1 else None,
+                "ratio_hi": max(ratios, default=None) if len(ratios) > 1 else None,
             }
         )
     return out
@@ -296,26 +388,40 @@ def check_targets(rows: Sequence[Mapping[str, Any]]) -> list[str]:
         r, d = cell["algorithm"], cell["network_delay_ms"]
         where = f"{cell['board_profile']} board, {_noise_label(cell)}, {d:g} ms"
         best, ratio = cell["best"], cell["ratio"]
+        r_lo, r_hi = cell.get("ratio_lo"), cell.get("ratio_hi")
+        over = f", {r_lo:.1f}–{r_hi:.1f}× over the seeds" if r_lo is not None else ""
         beside = (
             f"; best baseline ({best}) {_err(cell['baselines'][best]):.3f} mm, {ratio:.1f}× the "
-            "algorithm's"
+            f"algorithm's{over}"
             if best is not None and ratio is not None
             else ""
         )
         if r is None:
             continue
         e, cov = _err(r), finite(r.get("coverage_2mm_pct"))
+        spread = "" if r.get("repeats") is None else f" [{spread_text(r)}]"
         if cell["board_profile"] == "random-walk":
             if d == 100.0 and ratio is not None:
+                worst = r_lo if r_lo is not None else ratio  # met at every seed
                 lines.append(
-                    f"{where}: algorithm {e:.3f} mm{beside} (≥ 3) → "
-                    f"{'met' if ratio >= 3 else 'MISSED'}"
+                    f"{where}: algorithm {e:.3f} mm{spread}{beside} (≥ 3 at every seed) → "
+                    f"{'met' if worst >= 3 else 'MISSED'}"
                 )
             continue
-        ok = e is not None and e <= 1.0 and cov is not None and cov >= 95.0
+        # with repeats, the target holds at every seed: the worst error and coverage count
+        e_worst = finite(r.get("paired_mean_error_mm_hi")) if r.get("repeats") else None
+        cov_worst = finite(r.get("coverage_2mm_pct_lo")) if r.get("repeats") else None
+        e_chk = e_worst if e_worst is not None else e
+        cov_chk = cov_worst if cov_worst is not None else cov
+        ok = e_chk is not None and e_chk <= 1.0 and cov_chk is not None and cov_chk >= 95.0
+        worst_txt = (
+            f" (worst seed {e_chk:.3f} mm, {cov_chk:.1f} %)"
+            if e_worst is not None and cov_worst is not None
+            else ""
+        )
         lines.append(
             f"{where}: with algorithm {_err_name(r)} mean "
-            f"{'–' if e is None else f'{e:.3f}'} mm (≤ 1), coverage {cov} % (≥ 95) → "
+            f"{'–' if e is None else f'{e:.3f}'} mm (≤ 1), coverage {cov} % (≥ 95){worst_txt} → "
             f"{'met' if ok else 'MISSED'}{beside}"
         )
     cells = {
@@ -338,6 +444,53 @@ def check_targets(rows: Sequence[Mapping[str, Any]]) -> list[str]:
                 f"{'met' if ratio <= 1.5 else 'MISSED'}"
             )
     return lines
+
+
+def _range_text(row: Mapping[str, Any], field: str, fmt: str) -> str:
+    lo, hi = finite(row.get(f"{field}_lo")), finite(row.get(f"{field}_hi"))
+    return "–" if lo is None or hi is None else f"{lo:{fmt}}–{hi:{fmt}}"
+
+
+def spread_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Run-to-run spread of the simulated rows (``--repeats``): a Markdown table of each
+    repeated row's paired mean error, coverage and max error over its seeds, and a sentence
+    on the rows that ran once because the seed does not change them."""
+    sim = [r for r in rows if r.get("mode") == "sim" and not r.get("loss_pct")]
+    rep = [r for r in sim if r.get("repeats")]
+    if not rep:
+        return []
+    once = [r for r in sim if not r.get("repeats")]
+    out = [
+        "| board | observer noise (mm) | delay (ms) | row | seeds | paired mean (mm) | "
+        "range (mm) | coverage range (%) | max error range (mm) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in sorted(
+        rep,
+        key=lambda r: (
+            str(r.get("board_profile")),
+            r.get("observer_noise_mm") or 0,
+            r["network_delay_ms"],
+            str(r.get("baseline")),
+        ),
+    ):
+        e = finite(r.get("paired_mean_error_mm"))
+        rng = partial(_range_text, r)
+        out.append(
+            f"| {r.get('board_profile')} | {r.get('observer_noise_mm') or 0:g} | "
+            f"{r['network_delay_ms']:g} | {r.get('baseline')} | "
+            f"{', '.join(str(x) for x in r.get('seeds') or [])} | "
+            f"{'–' if e is None else f'{e:.3f}'} | {rng('paired_mean_error_mm', '.3f')} | "
+            f"{rng('coverage_2mm_pct', '.1f')} | {rng('max_error_mm', '.2f')} |"
+        )
+    if once:
+        out += [
+            "",
+            f"{len(once)} loss-free rows ran once: without observer noise, on the published "
+            "(triangle) board and the `ideal` profile, the simulated session is deterministic "
+            "(no input depends on the seed), so a rerun gives the same figures.",
+        ]
+    return out
 
 
 def smoothness_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -527,6 +680,13 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(
             max(1, min(2, os.cpu_count() or 1)), help="parallel sim workers"
         ),
+        repeats: int = typer.Option(
+            1,
+            min=1,
+            help="runs per loss-free simulated condition the seed changes (observer noise, "
+            "random-walk board, a jittery profile), with consecutive seeds: each row then "
+            "carries the range over them (run-to-run spread); deterministic rows run once",
+        ),
         json_path: Path | None = typer.Option(None, "--json", help="write the spec-08 result here"),
         figures: Path | None = typer.Option(None, "--figures", help="write drawing PNGs here"),
     ) -> None:
@@ -604,8 +764,9 @@ def register(app: typer.Typer) -> None:
         failed = 0
         rows: list[dict[str, Any]] = []
         if not live or with_sim:
+            extra = repeat_conditions(conds, repeats)
             with ProcessPoolExecutor(max_workers=workers) as pool:
-                rows = list(pool.map(run_sim, conds))
+                rows = merge_repeats(list(pool.map(run_sim, conds + extra)), seed)
         if live:
             from bench.live import run_live_drawing
             from shared.errors import TeleopError
@@ -622,7 +783,9 @@ def register(app: typer.Typer) -> None:
                 f"{r['mode']} {r.get('board_profile', '')} delay {r['network_delay_ms']:>5g} ms "
                 f"meas {r['measurement_delay_ms']:>3g} ms noise {r.get('observer_noise_mm', 0):g} mm "
                 f"{r.get('baseline', '')} loss {r['loss_pct']:>3g}% → paired "
-                f"{r.get('paired_mean_error_mm')} mm (along {r.get('along_bias_mm')}, across "
+                f"{r.get('paired_mean_error_mm')} mm"
+                + (f" [{spread_text(r)}]" if r.get("repeats") else "")
+                + f" (along {r.get('along_bias_mm')}, across "
                 f"{r.get('across_mean_abs_mm')}) nn mean {r['mean_error_mm']} mm max "
                 f"{r['max_error_mm']} mm cover {r['coverage_2mm_pct']} % jerk "
                 f"{r.get('cmd_jerk_max_m_s3')}/{r.get('cmd_jerk_p99_m_s3')} m/s³ "
@@ -703,6 +866,7 @@ def register(app: typer.Typer) -> None:
                 "profile": profile,
                 "one_way": one_way,
                 "seed": seed,
+                "repeats": repeats,
                 "prediction": preds,
                 "observer_noise": noise_levels,
                 "observer_noise_sigma": [NOISE_POSITION_M, NOISE_ORIENTATION_DEG],

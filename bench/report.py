@@ -33,7 +33,14 @@ REPORT_SUITES: dict[str, list[str]] = {
     "transport": ["--tls"],
     "netem": [],
     "loops": [],
-    "drawing": ["--loss", "10,25,50", "--loss-model", "bernoulli,gilbert-elliott"],
+    "drawing": [
+        "--loss",
+        "10,25,50",
+        "--loss-model",
+        "bernoulli,gilbert-elliott",
+        "--repeats",
+        "3",
+    ],
     "drawing-live": [
         "--live",
         "--with-sim",
@@ -485,12 +492,29 @@ def extra_sections(suite: str, result: Mapping[str, Any], results_dir: Path) -> 
     """Sections derived from a suite's result: E4 (command smoothness) from the drawing rows,
     E5 (perception budget) from the loops metrics and the netem RTTs."""
     if suite == "drawing":
-        from bench.drawing import smoothness_lines
+        from bench.drawing import smoothness_lines, spread_lines
 
         table = smoothness_lines(result.get("rows") or [])
+        spread = spread_lines(result.get("rows") or [])
+        head = (
+            [
+                "## E2: run-to-run spread",
+                "",
+                "Each loss-free simulated row the seed changes (observer noise, the random-walk "
+                "board) was run with consecutive seeds (`teleop-bench drawing --repeats N`); "
+                "the targets above hold at every seed (worst seed's error and coverage), and "
+                "the baseline ratios are given per seed.",
+                "",
+                *spread,
+                "",
+            ]
+            if spread
+            else []
+        )
         if not table:
-            return []
+            return head
         return [
+            *head,
             "## E4: robot command smoothness",
             "",
             "Simulated: the robot command stream of each drawing condition above (250 Hz "
