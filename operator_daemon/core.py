@@ -52,7 +52,7 @@ from enum import Enum
 from typing import Any
 
 from operator_daemon.config import OperatorConfig
-from operator_daemon.devices import DeviceRecorder, DeviceState, HapticDevice, make_device
+from operator_daemon.devices import DeviceRecorder, HapticDevice, make_device
 from operator_daemon.envforce import TwinObstacles
 from operator_daemon.frames import Pose, Vec3
 from operator_daemon.ink import VirtualInk
@@ -62,6 +62,7 @@ from operator_daemon.modes import AxisLock, ControlMode, ModeMapper, ModeStage
 from operator_daemon.rendering import ForceSource, RenderResult, TwinRenderer
 from operator_daemon.twin import Twin
 from operator_daemon.updater import ModelUpdater
+from operator_daemon.vizout import OperatorView
 from shared.arrivals import ArrivalLog
 from shared.binding import Announce, PeerBinding
 from shared.clock import ClockFilter, EchoRtt, RttEstimator
@@ -96,8 +97,6 @@ from shared.wire.messages import (
 )
 
 MS = 1_000_000
-DOMAIN = "operator"
-FORCE_ARROW_M_PER_N = 0.02  # the view draws 1 N as a 2 cm arrow
 log = logging.getLogger(__name__)
 ANNOUNCE_EVERY_TICKS = 1000  # SessionStart again every second (1 kHz ticks) once bound ...
 ANNOUNCE_UNBOUND_TICKS = 10  # ... and every 10 ms until the remote's status names this one
@@ -206,9 +205,6 @@ class OperatorCore:
         # view
         self.viz = viz if viz is not None and viz.enabled else None
         self._viz_every = max(1, round(config.viz_interval_ms))
-        self._viz_generation = -1
-        self._viz_bodies: dict[int, int] = {}
-        self._pen_down = False
         self._prev_tick_ns: int | None = None
         self._period_max_ns = 0  # longest period since the last Status
         self._last_oneway_ns: int | None = None
@@ -217,6 +213,20 @@ class OperatorCore:
         self.clock = ClockFilter()
         self.rtt = RttEstimator()
         self.echo = EchoRtt(estimator=self.rtt)
+        self._view = (
+            None
+            if self.viz is None
+            else OperatorView(
+                self.viz,
+                self._viz_every,
+                self.twin,
+                self.counters,
+                self.clock,
+                self.rtt,
+                self.jitter,
+                self.updater,
+            )
+        )
         self.ink = VirtualInk()
         self.recorder = DeviceRecorder() if config.outputs.device_record_csv is not None else None
         self._perf = perf_clock
@@ -349,7 +359,7 @@ class OperatorCore:
             self.loop_a_ns.append(perf() - t_in)
         self.last_result = result
         ct = result.contact
-        viz = self.viz
+        view = self._view
         if ct is not None and ct.object_id == self._board_id:
             f = result.force_n
             po = ct.point_object_m
@@ -360,17 +370,14 @@ class OperatorCore:
                 math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]),
                 self._seq,  # the sample _publish sends below, in this tick
             )
-            if viz is not None:
-                viz.ink(DOMAIN, po, now_ns, object_id=ct.object_id)
-                self._pen_down = True
-        elif self._pen_down:
-            self._pen_down = False
-            if viz is not None and self._board_id is not None:
-                viz.pen_up(DOMAIN, now_ns, object_id=self._board_id)
+            if view is not None:
+                view.ink(po, now_ns, ct.object_id)
+        elif view is not None and view.pen_down:
+            view.pen_up(now_ns, self._board_id)
         self._publish(now_ns, state, result)
         self._low_rate(now_ns)
-        if viz is not None and self._ticks % self._viz_every == 0:
-            self._to_viz(viz, now_ns, state, result, force)
+        if view is not None and self._ticks % self._viz_every == 0:
+            view.frame(now_ns, self._ticks, state, result, force, self._last_oneway_ns)
 
     def _state_changed(self, old: State, now_ns: int) -> None:
         if self.state is State.ALARM and self.bound_elsewhere:
@@ -384,50 +391,8 @@ class OperatorCore:
             text = "alarm over"
         else:
             return
-        if self.viz is not None:
-            self.viz.event(DOMAIN, text, now_ns, "WARN" if self.state is State.ALARM else "INFO")
-
-    def _to_viz(
-        self, viz: VizSink, now_ns: int, state: DeviceState, result: RenderResult, force: Vec3
-    ) -> None:
-        """Hand the view the latest poses and points (slot stores only) and, every 100 ms,
-        the scalars."""
-        twin = self.twin
-        if self._viz_generation != twin.generation:
-            self._viz_generation = twin.generation
-            bodies = {o.object_id: o.body_id for o in twin.objects.values()}
-            for oid in self._viz_bodies.keys() - bodies.keys():
-                viz.remove_object(DOMAIN, oid, now_ns)
-            for oid, body in bodies.items():
-                if self._viz_bodies.get(oid) != body:
-                    viz.object_geometry(DOMAIN, oid, twin.objects[oid].geometry, now_ns)
-            self._viz_bodies = bodies
-        for o in twin.objects.values():
-            viz.object_pose(DOMAIN, o.object_id, o.name, o.position_m, o.orientation_xyzw, now_ns)
-        pos = state.position_m
-        viz.point("operator/device", pos, now_ns)
-        viz.point("operator/proxy", result.proxy_m, now_ns, radius_m=0.004)
-        k = FORCE_ARROW_M_PER_N
-        viz.arrow("operator/force", pos, (force[0] * k, force[1] * k, force[2] * k), now_ns)
-        if self._ticks % (5 * self._viz_every) != 0:
-            return
-        c = self.counters
-        clock = self.clock
-        js = self.jitter.stats()
-        srtt = self.rtt.srtt_ns if self.rtt.count else clock.delay_ns
-        viz.scalar("operator/rtt_ms", srtt / 1e6, now_ns)
-        if self._last_oneway_ns is not None:
-            viz.scalar("operator/oneway_delay_ms", self._last_oneway_ns / 1e6, now_ns)
-        if clock.has_estimate:
-            viz.scalar("operator/clock_offset_ms", clock.offset_ns / 1e6, now_ns)
-        viz.scalar("operator/jitter_depth_ms", js.effective_delay_ns / 1e6, now_ns)
-        viz.scalar("operator/jitter_target_ms", js.target_delay_ns / 1e6, now_ns)
-        total = c["remote_samples"] + js.lost  # lost: seqs that never arrived
-        viz.scalar("operator/loss_pct", 100.0 * js.lost / total if total else 0.0, now_ns)
-        errs = self.updater.errors()
-        if errs:
-            worst = max(e.position_error_m for e in errs.values())
-            viz.scalar("operator/twin_error_mm", worst * 1e3, now_ns)
+        if self._view is not None:
+            self._view.event(text, now_ns, "WARN" if self.state is State.ALARM else "INFO")
 
     def _drain_status(self, now_ns: int) -> None:
         for rec in self._status.drain():
@@ -451,8 +416,8 @@ class OperatorCore:
                 log.log(logging.WARNING if elsewhere else logging.INFO, "%s", text)
                 if elsewhere:
                     self.counters["rejected_by_remote"] += 1
-                if self.viz is not None:
-                    self.viz.event(DOMAIN, text, now_ns, "WARN" if elsewhere else "INFO")
+                if self._view is not None:
+                    self._view.event(text, now_ns, "WARN" if elsewhere else "INFO")
 
     def _monitor_flags(self, intervening: bool, holding: bool, now_ns: int) -> None:
         if intervening != self.monitor_intervening:
@@ -466,8 +431,8 @@ class OperatorCore:
                 else "remote monitor stopped intervening"
             )
             log.info("%s", text)
-            if self.viz is not None:
-                self.viz.event(DOMAIN, text, now_ns, "WARN" if intervening else "INFO")
+            if self._view is not None:
+                self._view.event(text, now_ns, "WARN" if intervening else "INFO")
         if holding != self.remote_holding:
             self.remote_holding = holding
             log.info("remote robot %s", "holding" if holding else "following again")
@@ -512,8 +477,8 @@ class OperatorCore:
                     self._rejected_epochs.clear()
                 self._rejected_epochs.add(epoch)
                 log.warning("a second remote announced itself in this session: rejected")
-                if self.viz is not None:
-                    self.viz.event(DOMAIN, "second remote rejected", now_ns, "WARN")
+                if self._view is not None:
+                    self._view.event("second remote rejected", now_ns, "WARN")
             return
         self._gate.reset()
         if had is not None and epoch != had:
@@ -697,10 +662,8 @@ class OperatorCore:
             encode_message(Status(ROLE_OPERATOR, now_ns, {}, values, self.state.value))
         )
         self.counters["status_sent"] += 1
-        if self.viz is not None:
-            self.viz.scalar("operator/loop_period_ms", values["loop_period_max_ms"], now_ns)
-            for name in ("loop_missed", "kin_skipped", "kin_late"):
-                self.viz.scalar(f"operator/{name}", values[name], now_ns)
+        if self._view is not None:
+            self._view.status(values, now_ns)
 
     # -- outputs -------------------------------------------------------------------------
 
