@@ -41,6 +41,14 @@ class RemoteConfig(Frozen):
         description="SCHED_FIFO priority of the stage process (controller = process); 0: "
         "the normal class, so the real-time processes stay below the kernel's RT throttling",
     )
+    stage_nice: int = Field(
+        default=-10,
+        ge=-20,
+        le=19,
+        description="nice value of the stage process in the normal class (controller = "
+        "process): negative so ordinary load on the machine cannot starve the robot's 250 Hz "
+        "controller (root or CAP_SYS_NICE; else a warning and nice 0)",
+    )
     controller: Literal["inline", "process"] = Field(
         default="inline",
         description="where the command pipeline and the simulated robot run: in the core's "

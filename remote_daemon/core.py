@@ -18,9 +18,10 @@ remote's clock):
    ``max_speed_m_s`` (the same Cartesian rate limit every command passes); a released
    sample with ``engaged = false`` (hand off the device, or the operator in ALARM) holds the
    robot the same way until an engaged one arrives;
-5. world: true object poses from the scene's motion laws → observer ring (measurement delay,
-   noise) → :class:`ObjectEstimator` (noise filtered, predicted over the measurement delay) → S;
-6. at the robot's controller rate: imitation controller — :class:`MismatchMapper` with the
+5. the stage (:mod:`remote_daemon.stage`, in this process or its own), every 1 ms: world —
+   true object poses from the scene's motion laws → observer ring (measurement delay, noise)
+   → :class:`ObjectEstimator` (noise filtered, predicted over the measurement delay) → S;
+6. in the stage, at the robot's controller rate: imitation controller — :class:`MismatchMapper` with the
    twin poses Ŝ carried in the operator sample and the latest S (``mismatch.enabled = False``:
    the operator's pose directly) → Cartesian rate limit → :class:`StateMonitor` (twist from the
    command relative to the current tool pose; obstacles = scene objects with ``obstacle =
@@ -49,9 +50,7 @@ import numpy as np
 
 from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
-from remote_daemon.estimator import ObjectEstimator
 from remote_daemon.ink import InkRecorder
-from remote_daemon.observer import Observation, Observer
 from remote_daemon.robot import RobotDriver
 from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
 from remote_daemon.stage import Stage, StageInput, make_stage
@@ -143,6 +142,7 @@ class RemoteCore:
         # of its own (``controller = "process"``): the same code, the same inputs
         self.stage: Stage = make_stage(cfg, self.scene, scene, robot)
         inline = self.stage.inline
+        self._inline = inline is not None
         # the in-process stage's parts, for tests and the simulated-clock benchmarks
         self.robot = inline.robot if inline is not None else None
         self.monitor = inline.monitor if inline is not None else None
@@ -150,8 +150,6 @@ class RemoteCore:
         self._obstacles = inline.obstacles if inline is not None else {}
         self._viz_arm: ArmKinematics | None = inline.arm if inline is not None else None
         self._own_viz_arm = False
-        self.observer = Observer(cfg.observer)
-        self.estimator = ObjectEstimator(cfg.estimator, cfg.observer)
         self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
         self.ink = InkRecorder()
@@ -199,7 +197,6 @@ class RemoteCore:
         self.watchdog_holding = False
         self.watchdog_trips = 0
         self.watchdog_hold_ns: int | None = None
-        self._observed: dict[int, Observation] = {}
         self._op_arrival_ns = 0  # of the released operator sample (loop B)
         self._op_release_ns = 0
         # loop B from real events: every operator sample the jitter buffer released (seq,
@@ -207,10 +204,6 @@ class RemoteCore:
         # joined by bench.loops with the stage's commands and robot ticks and the operator's
         # twin inputs
         self.released_log = EventLog(5, RELEASED_ROWS)
-        # loop C from real events: every world step that moved an object (its instant: the
-        # scene's motion law evaluated then), and the true instant of the observation that
-        # step produced (its measurement delay behind); joined with the stage's uses
-        self.world_log = EventLog(3, cfg.loop_c_capacity)  # + 1 while nothing is commanded
         self._prev_tick_ns: int | None = None
         self._period_max_ns = 0
         self.counters: dict[str, int] = dict.fromkeys(
@@ -285,20 +278,24 @@ class RemoteCore:
         if prev is not None and now_ns - prev > self._period_max_ns:
             self._period_max_ns = now_ns - prev
         self._prev_tick_ns = now_ns
+        # with the stage in its own process (its state is whatever it wrote last), the remote
+        # sample is published first: its send stamp is the tick's start, and the rest of the
+        # tick would only delay it on its way (~0.2 ms); an inline stage publishes after its
+        # step, which is what the sample then reports
+        if not self._inline:
+            self._publish(now_ns)
         self._drain_control(now_ns)
         self._drain_operator_status()
         self._drain_kinematics(now_ns)
         self._watchdog(now_ns)
         self._engagement(now_ns)
-        self._world_step(now_ns)
         self.stage.set_input(
-            StageInput(
-                self._op, self._op_arrival_ns, self._op_release_ns, self._observed, self.holding
-            )
+            StageInput(self._op, self._op_arrival_ns, self._op_release_ns, self.holding)
         )
         self.stage.step(now_ns)
         self._ink(now_ns)
-        self._publish(now_ns)
+        if self._inline:
+            self._publish(now_ns)
         if self._ticks % max(1, round(self.config.status_interval_ms)) == 0:
             self._publish_status(now_ns)
         if self._ticks % max(1, round(self.config.heartbeat_interval_ms)) == 0:
@@ -507,19 +504,6 @@ class RemoteCore:
         """True while the robot is held (watchdog, operator disengaged)."""
         return bool(self._hold_reasons)
 
-    def _world_step(self, now_ns: int) -> None:
-        poses = {oid: self.scene.pose_at(oid, now_ns) for oid in self.scene.objects}
-        self.observer.record(now_ns, poses)
-        # filtered (and predicted over the measurement delay) before anything uses them
-        self._observed = self.estimator.update(now_ns, self.observer.observe(now_ns))
-        shown = -1
-        for oid, obs in self._observed.items():
-            if self.scene.moving(oid):
-                shown = max(shown, obs.true_ns)
-        if shown >= 0:
-            # 1: no controller acts now (held, or no operator sample yet): not a loop C start
-            self.world_log.add(now_ns, shown, int(self.holding or self._op is None))
-
     def _ink(self, now_ns: int) -> None:
         contact = self.stage.contact()
         if contact is None or not contact.in_contact:
@@ -544,7 +528,7 @@ class RemoteCore:
         st = self.stage.state()
         vel = self.config.publish_velocities
         objs = []
-        for oid, obs in self._observed.items():
+        for oid, obs in self.stage.observed_objects().items():
             s = self.scene.objects[oid]
             objs.append(
                 ObjectState(
@@ -558,7 +542,7 @@ class RemoteCore:
         hold_us = 0
         if self._echo_seq is not None:
             hold_us = min(ECHO_HOLD_MAX_US, max(0, (now_ns - self._echo_recv_ns) // 1000))
-        force = self.observer.measure_force(st.force_n)
+        force = self.stage.measured_force()
         sample = RemoteSample(
             self.instance_tag,
             self._seq,
@@ -631,7 +615,7 @@ class RemoteCore:
     def _viz(self, now_ns: int) -> None:
         viz = self.viz
         assert viz is not None
-        for oid, obs in self._observed.items():
+        for oid, obs in self.stage.observed_objects().items():
             viz.object_pose(
                 DOMAIN,
                 oid,
@@ -677,7 +661,7 @@ class RemoteCore:
         instant at or after the step): the measurement delay plus the wait for the controller."""
         res = res if res is not None else self.stage.results()
         uses = np.asarray(res["loop_c_uses"], dtype=np.int64).reshape(-1, 2)
-        world = self.world_log.rows()
+        world = np.asarray(res["loop_c_world"], dtype=np.int64).reshape(-1, 3)
         world = world[world[:, 2] == 0]  # a held (or idle) controller acts on nothing
         if len(uses) == 0 or len(world) == 0:
             return np.zeros((0, 2), dtype=np.int64)

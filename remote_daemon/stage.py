@@ -13,11 +13,16 @@ its tick (``controller = "inline"``: simulated-clock sessions and the tests), or
 (``controller = "process"``, the live default), so the 1 kHz receive/publish path never waits
 for the IK, the monitor or the mismatch query: the same code either way.
 
+The stage also runs the remote scene's observer (simulated motion capture) and the
+object-state estimator every 1 ms tick, beside the world they observe: the command stage acts
+on the newest estimate, and the network side publishes the stage's latest.
+
 Inputs (:class:`StageInput`, the latest wins): the operator sample the jitter buffer released
-(or None), its arrival and release times (loop B), the estimated object poses, and whether any
-hold reason holds. A rising ``holding`` holds the robot; a falling one resumes it with the
-command re-anchored at the held pose. Outputs: the robot's measured state and the marker's
-contact, the monitor's flags and values, the operator seq of the command being executed.
+(or None), its arrival and release times (loop B), and whether any hold reason holds. A rising
+``holding`` holds the robot; a falling one resumes it with the command re-anchored at the held
+pose. Outputs: the robot's measured state and the marker's contact, the observed (estimated)
+objects and the force sensor's reading, the monitor's flags and values, the operator seq of
+the command being executed.
 """
 
 from __future__ import annotations
@@ -31,9 +36,10 @@ import numpy as np
 
 from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
+from remote_daemon.estimator import ObjectEstimator
 from remote_daemon.mismatch import CollisionShape, MismatchMapper, MismatchResult, Pose
 from remote_daemon.monitor import MonitorResult, Obstacle, StateMonitor, StatusCode
-from remote_daemon.observer import Observation
+from remote_daemon.observer import Observation, Observer
 from remote_daemon.robot import MarkerContact, RobotDriver, RobotState, SimRobot
 from remote_daemon.scene import Scene, SceneConfig
 from shared import quat as qt
@@ -108,7 +114,6 @@ class StageInput:
     op: OperatorSample | None = None
     op_arrival_ns: int = 0  # the released sample's arrival (remote clock), for loop B
     op_release_ns: int = 0  # and its release by the jitter buffer
-    observed: dict[int, Observation] = field(default_factory=dict)
     holding: bool = False
 
 
@@ -124,6 +129,9 @@ class StageOutput:
     monitor_values: dict[str, float]
     mismatch_shift_m: tuple[float, float, float]
     monitor_counts: dict[str, int]
+    # the scene as the observer sees it (estimated objects) and the force sensor's reading
+    observed: dict[int, Observation] = field(default_factory=dict)
+    measured_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class ControlStage:
@@ -162,6 +170,19 @@ class ControlStage:
                     obs.move(*scene.pose_at(oid, 0))
                     self.obstacles[oid] = obs
         self.monitor.set_obstacles(list(self.obstacles.values()))
+        # the remote scene's observer (simulated motion capture: measurement delay, noise)
+        # and the object-state estimator, beside the world they observe: every 1 ms tick, so
+        # the command stage acts on the newest estimate with no hand-off between them
+        self.observer = Observer(cfg.observer)
+        self.estimator = ObjectEstimator(cfg.estimator, cfg.observer)
+        self.observed: dict[int, Observation] = {}
+        self.measured_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._moving = [oid for oid in scene.objects if scene.moving(oid)]
+        # loop C from real events: every world step that moved an object (its instant: the
+        # scene's motion law evaluated then), the true instant of the observation it produced
+        # (its measurement delay behind), and 1 while no controller acts (held, or no operator
+        # sample yet); bench.loops joins it with the command stage's uses_log
+        self.world_log = EventLog(3, cfg.loop_c_capacity)
         self.input = StageInput()
         self._holding = False
         self._next_control_ns: int | None = None
@@ -204,16 +225,33 @@ class ControlStage:
 
     def set_input(self, inp: StageInput) -> None:
         self.input = inp
-        for oid, obs in inp.observed.items():
+
+    def _observe(self, now_ns: int) -> None:
+        """The world step: true poses from the scene's motion laws → the observer (delay,
+        noise) → the estimator (filtered, predicted to now); moving obstacles follow."""
+        scene = self.scene
+        self.observer.record(now_ns, {oid: scene.pose_at(oid, now_ns) for oid in scene.objects})
+        observed = self.estimator.update(now_ns, self.observer.observe(now_ns))
+        self.observed = observed
+        shown = -1
+        for oid in self._moving:
+            obs = observed.get(oid)
+            if obs is None:
+                continue
+            shown = max(shown, obs.true_ns)
             o = self.obstacles.get(oid)
-            if o is not None and self.scene.moving(oid):
+            if o is not None:
                 o.move(obs.position_m, obs.orientation_xyzw)
+        if shown >= 0:
+            inp = self.input
+            self.world_log.add(now_ns, shown, int(inp.holding or inp.op is None))
 
     def step(self, now_ns: int) -> None:
-        """One 1 ms tick: hold/resume on a change of ``holding``, the command stage when due,
-        then the robot."""
+        """One 1 ms tick: the world step (observer, estimator), hold/resume on a change of
+        ``holding``, the command stage when due, then the robot."""
         if self._next_control_ns is None:
             self.connect(now_ns)
+        self._observe(now_ns)
         assert self._next_control_ns is not None
         if self.input.holding != self._holding:
             self._holding = self.input.holding
@@ -230,6 +268,7 @@ class ControlStage:
             self._next_control_ns += period * max(1, (now_ns - self._next_control_ns) // period + 1)
             self._control(now_ns, period / 1e9)
         self.robot.update(now_ns)
+        self.measured_force_n = self.observer.measure_force(self.robot.state().force_n)
         # the robot's own controller tick (its IK on the latest command) happened in this
         # update: the command is being executed from now (a driver without a tick count: the
         # command time stands for it)
@@ -250,6 +289,12 @@ class ControlStage:
 
     def contact(self) -> MarkerContact | None:
         return getattr(self.robot, "marker_contact", None)
+
+    def observed_objects(self) -> dict[int, Observation]:
+        return self.observed
+
+    def measured_force(self) -> tuple[float, float, float]:
+        return self.measured_force_n
 
     def monitor_values(self) -> dict[str, float]:
         values: dict[str, float] = {}
@@ -281,6 +326,8 @@ class ControlStage:
             self.monitor_values(),
             self.mismatch_shift_m(),
             dict(self.monitor_counts),
+            self.observed,
+            self.measured_force_n,
         )
 
     def _control(self, now_ns: int, dt_s: float) -> None:
@@ -291,7 +338,7 @@ class ControlStage:
         if op is None or inp.holding:
             return
         cfg = self.config
-        observed = inp.observed
+        observed = self.observed
         # operator orientation → tool orientation
         tool_q = cfg.tool_orientation_xyzw
         q_in = qt.mul(op.ee_orientation_xyzw, tool_q) if cfg.follow_orientation else tool_q
@@ -372,6 +419,8 @@ class ControlStage:
             "loop_b_commands": self.commands_log.rows(),
             "loop_b_executed": self.executed_log.rows(),
             "loop_c_uses": self.uses_log.rows(),
+            "loop_c_world": self.world_log.rows(),
+            "estimator_resets": self.estimator.resets,
             "controller_hz": 1e9 / self.robot.control_period_ns,
         }
 
@@ -409,6 +458,10 @@ class Stage(Protocol):
     def state(self) -> RobotState: ...
 
     def contact(self) -> MarkerContact | None: ...
+
+    def observed_objects(self) -> dict[int, Observation]: ...
+
+    def measured_force(self) -> tuple[float, float, float]: ...
 
     def monitor_values(self) -> dict[str, float]: ...
 

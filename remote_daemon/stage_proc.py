@@ -4,7 +4,7 @@
 Why: every Python thread of a process shares one GIL, so a 1 kHz tick that also runs the
 mismatch query, the state monitor and the robot's IK (about 0.5 ms every fourth tick on the
 2-core VM) delays the daemon's own receive callbacks and its publish. Here the daemon keeps the
-network side (receive, plausibility, jitter buffer, watchdog, observer, publish) and this
+network side (receive, plausibility, jitter buffer, watchdog, publish) and this
 process runs :class:`remote_daemon.stage.ControlStage` — the very code the simulated-clock
 sessions run inline — on its own 1 kHz loop and its own GIL, like a robot's controller box
 beside the teleoperation host.
@@ -88,23 +88,19 @@ def pack_input(
                 (o.object_id, tuple(o.position_m), tuple(o.orientation_xyzw)) for o in op.objects
             ),
         )
-    obs = tuple(
-        (oid, tuple(o.position_m), tuple(o.orientation_xyzw), o.true_ns)
-        for oid, o in inp.observed.items()
-    )
     return (
         gen,
         now_ns,
         connect_ns,
         stats_req,
-        (opt, inp.op_arrival_ns, inp.op_release_ns, obs, inp.holding),
+        (opt, inp.op_arrival_ns, inp.op_release_ns, inp.holding),
     )
 
 
 def unpack_input(t: tuple[Any, ...]) -> StageInput | None:
     if t is None:
         return None
-    opt, arrival, release, obs, holding = t
+    opt, arrival, release, holding = t
     op = None
     if opt is not None:
         seq, send, pos, quat, engaged, objs = opt
@@ -119,8 +115,7 @@ def unpack_input(t: tuple[Any, ...]) -> StageInput | None:
             engaged=engaged,
             objects=tuple(ObjectState(i, 0, p, q) for i, p, q in objs),
         )
-    observed = {i: Observation(p, q, (0.0, 0.0, 0.0), tn) for i, p, q, tn in obs}
-    return StageInput(op, arrival, release, observed, holding)
+    return StageInput(op, arrival, release, holding)
 
 
 def pack_output(out: StageOutput) -> tuple[Any, ...]:
@@ -155,14 +150,28 @@ def pack_output(out: StageOutput) -> tuple[Any, ...]:
         dict(out.monitor_values),
         tuple(out.mismatch_shift_m),
         dict(out.monitor_counts),
+        tuple(
+            (
+                oid,
+                tuple(o.position_m),
+                tuple(o.orientation_xyzw),
+                tuple(o.velocity_m_s),
+                o.true_ns,
+            )
+            for oid, o in out.observed.items()
+        ),
+        tuple(out.measured_force_n),
     )
 
 
 def unpack_output(t: tuple[Any, ...]) -> StageOutput:
-    now, st, c, intervening, cmd_seq, values, shift, counts = t
+    now, st, c, intervening, cmd_seq, values, shift, counts, obs, force = t
     state = RobotState(st[0], np.asarray(st[1]), *st[2:])
     contact = None if c is None else MarkerContact(*c)
-    return StageOutput(now, state, contact, intervening, cmd_seq, values, shift, counts)
+    observed = {i: Observation(p, q, v, tn) for i, p, q, v, tn in obs}
+    return StageOutput(
+        now, state, contact, intervening, cmd_seq, values, shift, counts, observed, force
+    )
 
 
 class Slot:
@@ -309,6 +318,12 @@ class ProcessStage:
     def contact(self) -> MarkerContact | None:
         return self._last.contact if self._last is not None else None
 
+    def observed_objects(self) -> dict[int, Observation]:
+        return self._last.observed if self._last is not None else {}
+
+    def measured_force(self) -> tuple[float, float, float]:
+        return self._last.measured_force_n if self._last is not None else (0.0, 0.0, 0.0)
+
     def monitor_values(self) -> dict[str, float]:
         return dict(self._last.monitor_values) if self._last is not None else {}
 
@@ -370,6 +385,8 @@ def _empty_results(control_period_ns: int) -> dict[str, Any]:
         "loop_b_commands": np.zeros((0, 2), dtype=np.int64),
         "loop_b_executed": np.zeros((0, 2), dtype=np.int64),
         "loop_c_uses": np.zeros((0, 2), dtype=np.int64),
+        "loop_c_world": np.zeros((0, 3), dtype=np.int64),
+        "estimator_resets": 0,
         "controller_hz": 1e9 / control_period_ns,
     }
 
@@ -454,11 +471,7 @@ class _Runner:
         if stale != self._stale:
             self._stale = stale
             held = StageInput(
-                self._input.op,
-                self._input.op_arrival_ns,
-                self._input.op_release_ns,
-                self._input.observed,
-                holding=True,
+                self._input.op, self._input.op_arrival_ns, self._input.op_release_ns, holding=True
             )
             self.stage.set_input(held if stale else self._input)
             if stale:
@@ -468,6 +481,21 @@ class _Runner:
         if self._ticks % 100 == 0 and os.getppid() != self._ppid:
             log.warning("the daemon is gone: robot holding, controller exiting")
             self.stop = True
+
+
+def _set_nice(value: int) -> None:
+    """This thread's (and every thread it starts') nice value; refused: a warning."""
+    if value == 0:
+        return
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, value)
+    except OSError as err:
+        log.warning(
+            "stage_nice = %d refused (%s): the robot controller runs at nice 0 and other load "
+            "on the machine can slow it down; run as root or grant CAP_SYS_NICE",
+            value,
+            err,
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -488,6 +516,10 @@ def main(argv: list[str] | None = None) -> int:
     rt = runner.config.realtime.model_copy(
         update={"sched_fifo_priority": runner.config.stage_sched_fifo_priority}
     )
+    # in the normal class, a raised priority: measured in the demo with three niced
+    # processes busy on the 2 cores, the stage at nice 0 ran its 250 Hz controller at
+    # 104-160 Hz (3 084 control ticks in 29.5 s) and the drawing strayed (coverage 81 %)
+    _set_nice(runner.config.stage_nice)
 
     def step(now_ns: int) -> None:
         runner.tick(now_ns)

@@ -50,7 +50,7 @@ def _drive(stage: ProcessStage, n_ms: int, pos: tuple[float, float, float], seq0
     t0 = time.monotonic_ns()
     for k in range(n_ms):
         now = time.monotonic_ns()
-        stage.set_input(StageInput(_sample(seq0 + k, now, pos), now, now, {}, False))
+        stage.set_input(StageInput(_sample(seq0 + k, now, pos), now, now, False))
         stage.step(now)
         time.sleep(max(0.0, (t0 + (k + 1) * MS - time.monotonic_ns()) / 1e9))
     return seq0 + n_ms
@@ -114,8 +114,8 @@ def test_the_hand_off_keeps_what_the_stage_and_the_core_use() -> None:
         engaged=True,
         objects=(ObjectState(2, 3, (0.35, 0.0, 0.05), (0.0, 0.0, 0.0, 1.0)),),
     )
-    obs = {2: Observation((0.36, 0.0, 0.05), (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 99)}
-    gen, now, connect, req, packed = pack_input(1, 5, 3, 0, StageInput(op, 10, 11, obs, True))
+    obs = {2: Observation((0.36, 0.0, 0.05), (0.0, 0.0, 0.0, 1.0), (0.01, 0.0, 0.0), 99)}
+    gen, now, connect, req, packed = pack_input(1, 5, 3, 0, StageInput(op, 10, 11, True))
     assert (gen, now, connect, req) == (1, 5, 3, 0)
     back = unpack_input(packed)
     assert (
@@ -124,7 +124,6 @@ def test_the_hand_off_keeps_what_the_stage_and_the_core_use() -> None:
     assert back.op is not None and back.op.seq == 42 and back.op.send_ns == 123
     assert back.op.ee_position_m == op.ee_position_m and back.op.engaged
     assert [(o.object_id, o.position_m) for o in back.op.objects] == [(2, (0.35, 0.0, 0.05))]
-    assert back.observed[2].position_m == (0.36, 0.0, 0.05) and back.observed[2].true_ns == 99
     st = RobotState(
         5,
         np.arange(7.0),
@@ -137,8 +136,20 @@ def test_the_hand_off_keeps_what_the_stage_and_the_core_use() -> None:
         True,
     )
     c = MarkerContact(True, 0.002, (0, 0, 2.0), (0.4, 0, 0.05), (0.01, 0.02, 0.0))
-    out = StageOutput(5, st, c, True, 41, {"abs_det": 0.1}, (0.001, 0.0, 0.0), {"SPEED_LIMITED": 3})
+    out = StageOutput(
+        5,
+        st,
+        c,
+        True,
+        41,
+        {"abs_det": 0.1},
+        (0.001, 0.0, 0.0),
+        {"SPEED_LIMITED": 3},
+        obs,
+        (0.0, 0.1, 2.0),
+    )
     got = unpack_output(pack_output(out))
+    assert got.observed == obs and got.measured_force_n == (0.0, 0.1, 2.0)
     assert got.state.tool_position_m == st.tool_position_m and got.state.in_contact
     np.testing.assert_array_equal(got.state.q, st.q)
     assert got.contact == c and got.cmd_seq == 41 and got.monitor_counts == {"SPEED_LIMITED": 3}
