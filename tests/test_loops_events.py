@@ -93,3 +93,18 @@ def test_measurement_delay_adds_itself_to_loop_c(delay_ms: float) -> None:
     period_ms = 4.0  # the 250 Hz controller
     assert 0.0 <= base <= period_ms
     assert delayed - base == pytest.approx(delay_ms, abs=period_ms)
+
+
+@pytest.mark.parametrize("capacity", [1, 5, 127, 128, 300])
+def test_event_log_ring_matches_a_plain_list_across_chunks(capacity: int) -> None:
+    """Rows buffered in chunks come back exactly as a plain list's last ``capacity``, read
+    at any point (before, at and after a chunk fills; after the ring wraps)."""
+    log = EventLog(3, capacity)
+    seen: list[list[int]] = []
+    for k in range(1, 700):
+        log.add(k, -k, 10**15 + k)
+        seen.append([k, -k, 10**15 + k])
+        if k % 97 == 0 or k in (127, 128, 129, 256):
+            assert log.total == k
+            assert log.rows().tolist() == seen[-capacity:]
+    assert log.rows().tolist() == seen[-capacity:]
