@@ -111,17 +111,16 @@ def loop_b_hops(
     sample: the controller takes the newest); the robot's first controller tick acting on that
     command; the first remote sample published from then on that the operator's twin takes.
     Every hop and the total, in ms (remote times mapped to the operator clock with the clock
-    probes' offset). Stats without the event logs (older runs) fall back to the applied-sample
-    rows of :func:`_loop_b_hops_applied`."""
+    probes' offset)."""
+    empty = {k: np.zeros(0) for k, _ in HOPS} | {"total": np.zeros(0)}
     if not remote_stats.get("loop_b_released"):
-        return _loop_b_hops_applied(operator_stats, remote_stats)
+        return empty
     rel = np.asarray(remote_stats["loop_b_released"], dtype=np.int64)
     if rel.shape[1] > 4:  # samples released while the robot was held are never commanded
         rel = rel[rel[:, 4] == 0][:, :4]
     cmd = np.asarray(remote_stats.get("loop_b_commands") or [], dtype=np.int64).reshape(-1, 2)
     exe = np.asarray(remote_stats.get("loop_b_executed") or [], dtype=np.int64).reshape(-1, 2)
     op = np.asarray(operator_stats.get("twin_in_rows") or [], dtype=np.int64).reshape(-1, 3)
-    empty = {k: np.zeros(0) for k, _ in HOPS} | {"total": np.zeros(0)}
     if len(rel) == 0 or len(cmd) == 0 or len(exe) == 0 or len(op) == 0:
         return empty
     # sequence numbers wrap at 2^32: unwrap each log against its own first row
@@ -158,41 +157,6 @@ def loop_b_hops(
         "remote_to_command": (t_cmd - r_rel) / 1e6,
         "command_to_robot": (t_exe - t_cmd) / 1e6,
         "remote_publish_to_op_arrival": (o_arr - (t_exe - offset_ns)) / 1e6,
-        "operator_jitter_to_twin": (o_twin - o_arr) / 1e6,
-        "total": (o_twin - op_send) / 1e6,
-    }
-
-
-def _loop_b_hops_applied(
-    operator_stats: dict[str, Any], remote_stats: dict[str, Any]
-) -> dict[str, np.ndarray]:
-    """Join the remote's applied-sample rows with the operator's twin-input rows on the
-    remote sample's send time (= the command tick); every hop and the total, in ms."""
-    rem = np.asarray(remote_stats.get("loop_b_rows") or np.zeros((0, 4)), dtype=np.int64)
-    op = np.asarray(operator_stats.get("twin_in_rows") or np.zeros((0, 3)), dtype=np.int64)
-    empty = {k: np.zeros(0) for k, _ in HOPS} | {"total": np.zeros(0)}
-    if len(rem) == 0 or len(op) == 0:
-        return empty
-    # the twin reflects the command once the first remote sample published at or after the
-    # command tick is taken into it (the one of that very tick may be dropped as late)
-    op = op[np.argsort(op[:, 0], kind="stable")]
-    j = np.searchsorted(op[:, 0], rem[:, 3], side="left")
-    ok = j < len(op)
-    j = np.where(ok, j, 0)
-    ok &= (op[j, 0] - rem[:, 3]) <= MAX_JOIN_GAP_NS
-    if not ok.any():
-        return empty
-    r = rem[ok]
-    o = op[j[ok]]
-    offset_ns = float(operator_stats.get("clock", {}).get("offset_ms") or 0.0) * 1e6
-    op_send, r_arr, r_rel, r_cmd = r[:, 0], r[:, 1], r[:, 2], r[:, 3]
-    o_arr, o_twin = o[:, 1], o[:, 2]
-    return {
-        "op_send_to_remote_arrival": (r_arr - offset_ns - op_send) / 1e6,
-        "remote_jitter": (r_rel - r_arr) / 1e6,
-        "remote_to_command": (r_cmd - r_rel) / 1e6,
-        "command_to_robot": np.zeros(len(r_cmd)),
-        "remote_publish_to_op_arrival": (o_arr - (r_cmd - offset_ns)) / 1e6,
         "operator_jitter_to_twin": (o_twin - o_arr) / 1e6,
         "total": (o_twin - op_send) / 1e6,
     }

@@ -102,7 +102,6 @@ DOMAIN = "remote"
 RELEASED_ROWS = 131_072  # ≈ 130 s of 1 kHz operator samples
 
 
-LOOP_B_ROWS = 4096  # ≈ 16 s of 250 Hz control ticks
 SAMPLE_VALUES = 2000  # latencies exported per loop for CDFs
 
 
@@ -673,13 +672,6 @@ class RemoteCore:
         ok = k < len(uses)
         return np.column_stack([steps[ok], uses[k[ok], 0]]).astype(np.int64)
 
-    def loop_b_rows(self) -> np.ndarray:
-        """(n, 4) int64 rows, oldest first: per operator sample the controller applied (its
-        first use), (send ns on the operator's clock, arrival, jitter release, command) on the
-        remote clock; the remote sample published in the command's tick has ``send_ns`` equal
-        to the command time (how :mod:`bench.loops` joins it with the operator's rows)."""
-        return np.asarray(self.stage.results()["loop_b_rows"], dtype=np.int64).reshape(-1, 4)
-
     def stats(self) -> dict[str, Any]:
         js = self.jitter.stats()
         res = self.stage.results()
@@ -733,7 +725,6 @@ class RemoteCore:
                 "p99": float(np.percentile(lat_ms, 99)) if len(lat_ms) else None,
                 "sample": _spread(lat_ms, SAMPLE_VALUES).tolist(),
             },
-            "loop_b_rows": np.asarray(res["loop_b_rows"]).tolist(),
             "loop_b_released": self.released_log.rows().tolist(),
             "loop_b_commands": np.asarray(res["loop_b_commands"]).tolist(),
             "loop_b_executed": np.asarray(res["loop_b_executed"]).tolist(),

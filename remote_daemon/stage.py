@@ -48,7 +48,6 @@ from shared.wire.kinematic import OperatorSample
 from shared.wire.messages import Primitive, TriangleMesh
 
 MS = 1_000_000
-LOOP_B_ROWS = 4096  # ≈ 16 s of 250 Hz control ticks
 EVENT_ROWS = 32_768  # ≈ 130 s of 250 Hz control ticks
 
 
@@ -200,10 +199,6 @@ class ControlStage:
         # loop C from real events: per command stage, (its time, the true instant of the
         # newest moving-object observation it used); the core logs the scene's motion steps
         self.uses_log = EventLog(2, cfg.loop_c_capacity)
-        # loop B hops of the operator samples the controller applied (first use of each):
-        # (operator send ns on the operator clock, arrival, jitter release, command), remote clock
-        self._loop_b = EventLog(4, LOOP_B_ROWS)
-        self._loop_b_seq: int | None = None
         # loop B from real events (bench.loops joins them with the core's released samples
         # and the operator's twin inputs): every command the stage sent (operator seq, time)
         # and every robot controller tick that acted on one (the seq in force, time)
@@ -399,14 +394,6 @@ class ControlStage:
         if getattr(self.robot, "ticks", None) is None:
             self.executed_log.add(op.seq, now_ns)
         c["commands"] += 1
-        if op.seq != self._loop_b_seq:
-            self._loop_b_seq = op.seq
-            self._loop_b.add(op.send_ns, inp.op_arrival_ns, inp.op_release_ns, now_ns)
-
-    def loop_b_rows(self) -> np.ndarray:
-        """(n, 4) int64 rows, oldest first: per operator sample the controller applied (its
-        first use), (send ns on the operator's clock, arrival, jitter release, command)."""
-        return self._loop_b.rows()
 
     def results(self) -> dict[str, Any]:
         """Everything the core's stats need from the stage (plain data: it crosses a pipe)."""
@@ -415,7 +402,6 @@ class ControlStage:
             "monitor_counts": dict(self.monitor_counts),
             "intervening": self.intervening,
             "max_command_step_m": self.max_command_step_m,
-            "loop_b_rows": self.loop_b_rows(),
             "loop_b_commands": self.commands_log.rows(),
             "loop_b_executed": self.executed_log.rows(),
             "loop_c_uses": self.uses_log.rows(),

@@ -381,7 +381,6 @@ def _empty_results(control_period_ns: int) -> dict[str, Any]:
         "monitor_counts": {},
         "intervening": False,
         "max_command_step_m": 0.0,
-        "loop_b_rows": np.zeros((0, 4), dtype=np.int64),
         "loop_b_commands": np.zeros((0, 2), dtype=np.int64),
         "loop_b_executed": np.zeros((0, 2), dtype=np.int64),
         "loop_c_uses": np.zeros((0, 2), dtype=np.int64),

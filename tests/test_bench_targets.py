@@ -121,7 +121,10 @@ def _stats(*, remote_rate_hz: float = 999.9) -> tuple[dict[str, Any], dict[str, 
     """Operator and remote stats of a healthy run: loop B rows with a 19 ms total (send →
     remote 5 ms, remote jitter 4 ms, controller 1 ms, back 5 ms, operator jitter 4 ms)."""
     ms = 1_000_000
-    rows_b = [[i * ms, i * ms + 5 * ms, i * ms + 9 * ms, i * ms + 10 * ms] for i in range(200)]
+    # the remote's event logs: released (seq, send, arrival, release, held), the command
+    # stage's commands and the robot's controller ticks acting on them (seq, time)
+    released = [[i, i * ms, i * ms + 5 * ms, i * ms + 9 * ms, 0] for i in range(200)]
+    commands = [[i, i * ms + 10 * ms] for i in range(200)]
     rows_twin = [[i * ms + 10 * ms, i * ms + 15 * ms, i * ms + 19 * ms] for i in range(200)]
     period = {"rate_hz": 999.9, "period_p99_ms": 1.1, "step_p50_us": 60.0, "step_p99_us": 200.0}
     op = {
@@ -139,7 +142,9 @@ def _stats(*, remote_rate_hz: float = 999.9) -> tuple[dict[str, Any], dict[str, 
         "jitter": {"late": 1, "lost": 1, "released": 9990, "target_delay_ms": 4.0},
         "counters": {"kin_received": 10_000},
         "controller_hz": 250.0,
-        "loop_b_rows": rows_b,
+        "loop_b_released": released,
+        "loop_b_commands": commands,
+        "loop_b_executed": commands,
         "loop_c_ms": {"sample": [1.0] * 100},
         "arrivals": {"seq": list(range(100)), "arrival_ns": [i * ms + 200_000 for i in range(100)]},
     }

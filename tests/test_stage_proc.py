@@ -75,7 +75,7 @@ def test_a_stage_process_follows_holds_when_its_daemon_stalls_and_stops() -> Non
         _drive(stage, 200, target, seq)
         assert not stage.state().holding  # inputs again: it follows again
         res = stage.results()
-        assert res["counters"]["commands"] > 300 and len(res["loop_b_rows"]) > 300
+        assert res["counters"]["commands"] > 300 and len(res["loop_b_commands"]) > 300
     finally:
         stage.close()
     assert stage._proc.poll() == 0  # a clean exit
