@@ -288,6 +288,15 @@ class ArmKinematics:
         )
         return np.array(st[4]), np.array(st[5])
 
+    def link_positions(self, q: ArrayLike, links: tuple[int, ...]) -> list[tuple[float, ...]]:
+        """World positions of several links' URDF frames at ``q``, in one PyBullet call (one
+        forward-kinematics pass; ``link_pose`` per link repeats it for each)."""
+        self._set(q)
+        states = p.getLinkStates(
+            self._body, list(links), computeForwardKinematics=True, physicsClientId=self._cid
+        )
+        return [tuple(st[4]) for st in states]
+
     def fk(self, q: ArrayLike) -> tuple[Vec, Vec]:
         """World pose of the tool point at ``q``: position (3,), quaternion xyzw (4,).
 

@@ -302,8 +302,15 @@ class RemoteCore:
         every = ANNOUNCE_EVERY_TICKS if self.binding.bound else ANNOUNCE_EARLY_TICKS
         if self._ticks % every == 0:
             self._announce()
-        if self.viz is not None and self._ticks % max(1, round(self.config.viz_interval_ms)) == 0:
-            self._viz(now_ns)
+        if self.viz is not None:
+            # the view's two halves in different ticks (the scene, then the robot half a frame
+            # later): one ~110 µs burst every frame was the tick's p99
+            every = max(1, round(self.config.viz_interval_ms))
+            phase = self._ticks % every
+            if phase == 0:
+                self._viz_scene(now_ns)
+            if phase == every // 2:
+                self._viz_robot(now_ns)
 
     def _start(self, now_ns: int) -> None:
         self._started_ns = now_ns
@@ -611,7 +618,7 @@ class RemoteCore:
         self._hb_seq = (self._hb_seq + 1) & 0xFFFFFFFF
         self.counters["heartbeats_sent"] += 1
 
-    def _viz(self, now_ns: int) -> None:
+    def _viz_scene(self, now_ns: int) -> None:
         viz = self.viz
         assert viz is not None
         for oid, obs in self.stage.observed_objects().items():
@@ -623,10 +630,14 @@ class RemoteCore:
                 obs.orientation_xyzw,
                 now_ns,
             )
+
+    def _viz_robot(self, now_ns: int) -> None:
+        viz = self.viz
+        assert viz is not None
         st = self.stage.state()
         arm = self._viz_arm
         assert arm is not None
-        links = [tuple(arm.link_pose(st.q, j)[0]) for j in arm.moving_links]
+        links = arm.link_positions(st.q, arm.moving_links)
         viz.robot(DOMAIN, [(0.0, 0.0, 0.0), *links, tuple(st.tool_position_m)], now_ns)  # type: ignore[list-item]
         viz.point("remote/tool", st.tool_position_m, now_ns)
         viz.arrow("remote/force", st.tool_position_m, tuple(0.02 * f for f in st.force_n), now_ns)  # type: ignore[arg-type]

@@ -144,3 +144,10 @@ def test_collision_objects_placed_as_the_link_inertial_frames_say(arm: ArmKinema
             np.testing.assert_allclose(body.center, want_pos, atol=1e-9)
             np.testing.assert_allclose(body.obj.getTranslation(), want_pos, atol=1e-9)
             np.testing.assert_allclose(body.obj.getRotation(), want_rot, atol=1e-9)
+
+
+def test_link_positions_in_one_call_match_link_pose_per_link(arm: ArmKinematics) -> None:
+    q = Q0 + 0.1
+    got = arm.link_positions(q, arm.moving_links)
+    want = [tuple(arm.link_pose(q, j)[0]) for j in arm.moving_links]
+    np.testing.assert_allclose(got, want, atol=1e-12)
