@@ -77,7 +77,7 @@ from __future__ import annotations
 import enum
 import heapq
 import math
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Generic, Literal, Self, TypeVar
 
@@ -90,6 +90,7 @@ T = TypeVar("T")
 SEQ_MODULUS = 1 << 32
 TARGET_SAMPLE_SLOTS = 100  # the target is sampled every 100 slots (0.1 s at 1 kHz) ...
 TARGET_HISTORY = 36_000  # ... over the last hour, for its median (JitterStats)
+TARGET_MEDIAN_STEP_NS = 10_000  # ... to the nearest 10 µs
 _HALF = SEQ_MODULUS // 2
 _WIDEN_MAX = 8  # concealed slots widen the accepted window by at most 8 × capacity
 _NS_PER_MS = 1_000_000
@@ -312,7 +313,11 @@ class JitterBuffer(Generic[T]):
         self._duplicate = self._reordered = self._too_old = self._too_new = 0
         self._skipped = self._stretched = self._resyncs = self._idle = 0
         self._slots = 0
-        self._target_hist: deque[int] = deque(maxlen=TARGET_HISTORY)
+        # the sampled targets (newest TARGET_HISTORY) and how often each value occurs, so the
+        # median walks the distinct values instead of sorting the history: stats() is called
+        # by every status message, and sorting an hour's 36 000 samples took milliseconds
+        self._target_hist: deque[int] = deque()
+        self._target_counts: Counter[int] = Counter()
         self._clear_stream()
 
     # ------------------------------------------------------------------ state
@@ -382,10 +387,35 @@ class JitterBuffer(Generic[T]):
             return 0 if self._buffer else None
         return self._next_slot_ns
 
+    def _sample_target(self, target_ns: int) -> None:
+        # to the nearest 10 µs: the target follows the base offset, which is any ns value, so
+        # the distinct values (what the median walks) stay a few hundred
+        value = (target_ns + TARGET_MEDIAN_STEP_NS // 2) // TARGET_MEDIAN_STEP_NS
+        value *= TARGET_MEDIAN_STEP_NS
+        hist, counts = self._target_hist, self._target_counts
+        hist.append(value)
+        counts[value] += 1
+        if len(hist) > TARGET_HISTORY:
+            old = hist.popleft()
+            counts[old] -= 1
+            if not counts[old]:
+                del counts[old]
+
+    def _target_median(self) -> int:
+        """The median of the sampled targets (the upper one of an even count; 10 µs steps)."""
+        n = len(self._target_hist)
+        if not n:
+            return self.target_delay_ns
+        k = n // 2
+        for value in sorted(self._target_counts):
+            k -= self._target_counts[value]
+            if k < 0:
+                return value
+        raise AssertionError("unreachable: the counts add up to the history's length")
+
     def stats(self) -> JitterStats:
-        hist = sorted(self._target_hist)
         return JitterStats(
-            target_delay_p50_ns=hist[len(hist) // 2] if hist else self.target_delay_ns,
+            target_delay_p50_ns=self._target_median(),
             depth=self.depth,
             target_delay_ns=self.target_delay_ns,
             effective_delay_ns=self.effective_delay_ns,
@@ -540,7 +570,7 @@ class JitterBuffer(Generic[T]):
         self._slots_since_adjust += 1
         self._slots += 1
         if self._slots % TARGET_SAMPLE_SLOTS == 0:
-            self._target_hist.append(self.target_delay_ns)
+            self._sample_target(self.target_delay_ns)
         change = 0
         shrink = False
         if self._slots_since_adjust >= self.config.adjust_interval_periods:

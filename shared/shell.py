@@ -27,7 +27,6 @@ from shared.realtime import (
 from shared.viz import VizConfig, VizSink
 from shared.zenoh_transport import ZenohTransport
 
-
 RESCAN_TICKS = 1000  # how often (ticks) new threads are brought into the loop's class
 
 

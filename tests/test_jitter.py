@@ -574,3 +574,22 @@ def test_the_median_target_over_the_run_is_reported_beside_the_current_one() -> 
             pass
     st = jb.stats()
     assert st.target_delay_p50_ns == st.target_delay_ns == 4_000_000
+
+
+def test_target_median_over_the_sampled_history_matches_sorting() -> None:
+    """The run's median target (JitterStats.target_delay_p50_ns) from value counts equals
+    the sorted history's middle, also once the history is full and drops its oldest."""
+    import random
+
+    from shared import jitter as jm
+
+    buf: jm.JitterBuffer[int] = jm.JitterBuffer(jm.JitterConfig())
+    rng = random.Random(3)
+    seen: list[int] = []
+    for i in range(jm.TARGET_HISTORY + 500):
+        v = rng.choice((2, 3, 3, 5, 8)) * 1_000_000 + (i // 9000) * 100_000
+        buf._sample_target(v)
+        seen.append(v)
+        if i % 4999 == 0 or i == jm.TARGET_HISTORY + 499:
+            window = sorted(seen[-jm.TARGET_HISTORY :])
+            assert buf.stats().target_delay_p50_ns == window[len(window) // 2]
