@@ -71,3 +71,16 @@ def test_the_operator_api_append_points_and_arrays() -> None:
     arr = ink.arrays()
     assert set(arr) == {"t_s", "x_m", "y_m", "force_n", "seq"} and arr["seq"].dtype == np.int64
     assert np.allclose(arr["y_m"], 0.002) and len(InkStore().arrays()["x_m"]) == 0
+
+
+def test_both_daemons_inks_are_bounded_stores(tmp_path: Path) -> None:
+    from operator_daemon.ink import VirtualInk
+
+    for ink in (VirtualInk(), InkRecorder()):
+        assert isinstance(ink, InkStore)
+        for k in range(5000):  # past one spill
+            ink.add(k * 1e-3, 0.0, 0.0, 1.0, k)
+        assert ink.in_memory_points < ink.buffer_points and len(ink) == 5000
+        ink.write_csv(tmp_path / "ink.csv")
+        assert (tmp_path / "ink.csv").read_text().count("\n") == 5001
+        ink.close()
