@@ -929,14 +929,98 @@ def test_encode_message_rejects_invalid_messages(msg: Any) -> None:
         wire.check_message(msg)
 
 
-def test_every_message_spec_names_its_fields_in_order() -> None:
+def test_every_wire_struct_mirrors_its_dataclass() -> None:
     from dataclasses import fields
+
+    import msgspec
 
     from shared.wire import messages as m
 
-    for cls, spec in m._SPECS.items():
-        assert tuple(name for name, _ in spec) == tuple(f.name for f in fields(cls))
-    assert len({cls.TAG for cls in m._SPECS}) == len(m._SPECS)  # type: ignore[attr-defined]
+    def names(cls: type) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    for cls, kind in m._KINDS.items():
+        assert kind.wire.__struct_fields__ == ("message_version", "message_tag", *names(cls))
+    assert len({cls.TAG for cls in m._KINDS}) == len(m._KINDS)  # type: ignore[attr-defined]
+    for cls, struct in [
+        (Primitive, m._PrimitiveWire),
+        (TriangleMesh, m._MeshWire),
+        (Impedance, m._ImpedanceWire),
+    ]:
+        assert struct.__struct_fields__ == names(cls)
+    assert (m._PrimitiveWire.__struct_config__.tag, m._MeshWire.__struct_config__.tag) == (0, 1)
+    assert issubclass(m._Wire, msgspec.Struct)
+
+
+# The bytes the hand-written msgpack encoder wrote for these before msgspec replaced it.
+IMP = Impedance(1000.0, 5.0, 0.5, 1.0)
+BOARD = ObjectAdded(
+    3,
+    70000,
+    "board",
+    Primitive.box(0.3, 0.2, 0.01),
+    Impedance(2000.0, 5.0, 0.4, 0),  # an int for a float: sent as the double 0.0
+    (0.5, 1, -0.25),
+    (0.0, 0.0, 0.7071, 0.7071),
+    True,
+    {"law": "sine", "axis": (1.0, 0.0, 0.0), "period_s": 4},
+)
+BALL = ObjectAdded(
+    4, 1, "ball", Primitive.sphere(0.03), IMP, (0.0, 0.0, 0.0), IDENTITY, False, None
+)
+GOLDEN: list[tuple[Any, str]] = [
+    (
+        ClockReply(77, 1_700_000_000_123_456_789, 2**64 - 1, 0),
+        "9601114dcf17979cfe3d85cd15cfffffffffffffffff00",
+    ),
+    (
+        Heartbeat("operator", 1234, 1_700_000_000_123_456_789, "engaged"),
+        "960112a86f70657261746f72cd04d2cf17979cfe3d85cd15a7656e6761676564",
+    ),
+    (
+        Status("remote", 5, {"monitor_intervening": 1, "neg": -3}, {"x": 1.5, "int": 2}, "ok"),
+        "970115a672656d6f74650582b36d6f6e69746f725f696e74657276656e696e6701a36e6567fd82a178cb3ff8000000000000a3696e74cb4000000000000000a26f6b",
+    ),
+    (SnapshotRequest(None), "930107c0"),
+    (SnapshotRequest((1, 300)), "9301079201cd012c"),
+    (
+        SessionStop("lab-7", "operator", "shutdown", 42),
+        "960114a56c61622d37a86f70657261746f72a873687574646f776e2a",
+    ),
+    (ModelChunk(2, 5, 0, 3, 3000, b"\x00\x01"), "98010602050003cd0bb8c4020001"),
+    (
+        GeometryUpdate(2, 5, TriangleMesh.from_arrays(np.eye(3), [[0, 1, 2]])),
+        "95010302059301c4240000803f0000000000000000000000000000803f0000000000000000000000000000803fc40c000000000100000002000000",
+    ),
+    (BOARD, "sha256:ccb88b8626201eb118f835c0d7715fc9f6dbfed17c5615c34071b4df82979e34"),
+    (
+        SceneSnapshot(9, (BOARD, BALL)),
+        "sha256:5cb6ed667681bf963cebc497a98c15ac9c506c7615d7b80aa8c019f0376e23d0",
+    ),
+]
+
+
+@pytest.mark.parametrize(("msg", "expected"), GOLDEN)
+def test_encoding_is_byte_for_byte_what_it_was(msg: Any, expected: str) -> None:
+    import hashlib
+
+    data = encode_message(msg)
+    got = (
+        "sha256:" + hashlib.sha256(data).hexdigest()
+        if expected.startswith("sha256:")
+        else data.hex()
+    )
+    assert got == expected
+    assert encode_message(decode_message(data)) == data
+
+
+@settings(suppress_health_check=[HealthCheck.too_slow])
+@given(messages)
+def test_encoding_is_what_msgpack_python_packs(msg: Any) -> None:
+    """The wire is plain msgpack as msgpack-python writes it (use_bin_type=True): shortest
+    ints, float64 floats, str and bin, so that the bytes did not change with the encoder."""
+    data = encode_message(msg)
+    assert pack(msgpack.unpackb(data, raw=False, strict_map_key=True)) == data
 
 
 def test_encode_message_rejects_non_messages() -> None:
@@ -1034,11 +1118,80 @@ ADDED_BODY = [
         b"\xdd\xff\xff\xff\xff",  # array claiming 4G elements
         b"\x91" * 5000,  # nesting beyond msgpack's stack
         b"\xd6\xff\x00\x00\x00\x00",  # a msgpack timestamp ext at top level
+        # What msgspec < 0.23 let out as TypeError or UnicodeDecodeError (hence its bound):
+        b"\x81\xd4\x00\x00\x00",  # a map keyed by an ext
+        b"\x9b" + b"".join(pack(x) for x in [1, 1, *ADDED_BODY[:8]]) + b"\x81\xa1a\x81\x91\x80\x00",
+        pack([1, 18, "r", 1, 1, "x"]).replace(b"\xa1x", b"\xa1\xff"),  # invalid UTF-8 in a str
+        pack([1, 21, "remote", 1, {"x": 1}, {}, ""]).replace(b"\xa1x", b"\xa1\xff"),  # in a key
     ],
 )
 def test_decode_message_rejects_invalid_data(data: bytes) -> None:
     with pytest.raises(WireError):
         decode_message(data)
+
+
+# One representative malformed field per message kind: the WireError names the field.
+SPHERE_WIRE = [0, "sphere", None, 0.05, None]
+MALFORMED_FIELD: list[tuple[list[Any], str]] = [
+    (
+        [1, 1, *ADDED_BODY[:3], [0, "sphere", None, -1.0, None], *ADDED_BODY[4:]],
+        "ObjectAdded.geometry.radius_m = -1.0: Expected `float` > 0.0",
+    ),
+    ([1, 2, 70000, 1], "ObjectRemoved.object_id = 70000: Expected `int` <= 65535"),
+    ([1, 3, 1, 1, [1, b"\x00" * 12, b"\x00" * 13]], "GeometryUpdate.geometry: 12 vertex bytes"),
+    (
+        [1, 4, 1, 1, [1.0, -1.0, 0.0, 0.0]],
+        "ImpedanceUpdate.impedance.damping_n_s_m = -1.0: Expected `float` >= 0.0",
+    ),
+    (
+        [1, 5, 1, [ADDED_BODY, [2, *ADDED_BODY[1:4], [1.0, 0.0, math.nan, 0.0], *ADDED_BODY[5:]]]],
+        "SceneSnapshot.objects[1].impedance.friction = nan",
+    ),
+    ([1, 6, 1, 1, 0, 1, 10, "x"], "ModelChunk.data = 'x': Expected `bytes`, got `str`"),
+    ([1, 7, [1, -1]], "SnapshotRequest.object_ids[1] = -1: Expected `int` >= 0"),
+    ([1, 16, 1, -5], "ClockProbe.t1_ns = -5: Expected `int` >= 0"),
+    ([1, 17, 1, 1, 1, 1.5], "ClockReply.t3_ns = 1.5: Expected `int`, got `float`"),
+    ([1, 18, "Operator", 1, 1, "ok"], "Heartbeat.role = 'Operator': Expected `str` matching"),
+    ([1, 19, "lab", "operator", True], "SessionStart.epoch = True: Expected `int`, got `bool`"),
+    ([1, 20, "lab", "remote", "x" * 5000, 1], "SessionStop.reason = 'xxx"),
+    (
+        [1, 21, "remote", 1, {"a": 1}, {"b": math.inf}, ""],
+        "Status.values['b'] = inf: Expected a finite `float`",
+    ),
+]
+
+
+def test_every_message_kind_has_a_malformed_field_case() -> None:
+    from shared.wire import messages as m
+
+    assert {body[1] for body, _ in MALFORMED_FIELD} == set(m._BY_TAG)
+
+
+@pytest.mark.parametrize(("body", "expected"), MALFORMED_FIELD)
+def test_each_message_kind_names_its_malformed_field(body: list[Any], expected: str) -> None:
+    with pytest.raises(WireError) as e:
+        decode_message(pack(body))
+    assert str(e.value).startswith(expected)
+
+
+def test_encode_errors_name_the_field_of_a_nested_object() -> None:
+    bad = replace(BALL, impedance=Impedance(1.0, 0.0, -0.5, 0.0))
+    with pytest.raises(
+        WireError, match=r"^SceneSnapshot\.objects\[1\]\.impedance\.friction = -0\.5"
+    ):
+        encode_message(SceneSnapshot(1, (BOARD, bad)))
+    with pytest.raises(
+        WireError, match=r"^SceneSnapshot\.objects\[0\]: orientation_xyzw = .* unit"
+    ):
+        encode_message(SceneSnapshot(1, (replace(BALL, orientation_xyzw=(0.0, 0.0, 0.0, 2.0)),)))
+
+
+def test_motion_nested_beyond_the_decoders_stack_is_a_wire_error() -> None:
+    fields = b"".join(pack(x) for x in [1, 1, *ADDED_BODY[:8]])
+    for depth in (20, 5000, 100_000):
+        data = b"\x9b" + fields + b"\x81\xa1a" + b"\x91" * depth + b"\xc0"
+        with pytest.raises(WireError, match="nested"):
+            decode_message(data)
 
 
 def test_decode_message_rejects_non_bytes() -> None:
@@ -1106,6 +1259,72 @@ def test_deterministic_fuzz_of_structured_messages() -> None:
         except WireError:
             rejected += 1
     assert rejected > 0
+
+
+msgpack_scalars = (
+    st.none()
+    | st.booleans()
+    | st.integers(-(2**63), 2**64 - 1)
+    | st.floats()
+    | st.text(max_size=70)
+    | st.binary(max_size=40)
+    | st.builds(msgpack.ExtType, st.integers(0, 127), st.binary(max_size=8))
+    | st.builds(msgpack.Timestamp, st.integers(0, 2**32 - 1))
+)
+map_keys = (
+    st.none() | st.booleans() | st.integers(-5, 5) | st.text(max_size=8) | st.binary(max_size=4)
+)
+msgpack_values = st.recursive(
+    msgpack_scalars,
+    lambda inner: st.lists(inner, max_size=6) | st.dictionaries(map_keys, inner, max_size=4),
+    max_leaves=30,
+)
+TAGS = sorted({1, 2, 3, 4, 5, 6, 7, 16, 17, 18, 19, 20, 21})
+
+
+@settings(suppress_health_check=[HealthCheck.too_slow])
+@given(msgpack_values)
+def test_random_msgpack_values_raise_only_wire_error(value: Any) -> None:
+    with contextlib.suppress(WireError):
+        decode_message(pack(value))
+
+
+@settings(suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(TAGS), st.lists(msgpack_values, max_size=10))
+def test_random_msgpack_fields_raise_only_wire_error(tag: int, body: list[Any]) -> None:
+    with contextlib.suppress(WireError):
+        decode_message(pack([1, tag, *body]))
+
+
+def _paths(tree: Any, path: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    """Every path to a node of an unpacked msgpack value (list indices, map keys)."""
+    items = (
+        enumerate(tree)
+        if isinstance(tree, list)
+        else tree.items()
+        if isinstance(tree, dict)
+        else ()
+    )
+    return [path] + [p for k, x in items for p in _paths(x, (*path, k))]
+
+
+def _replaced(tree: Any, path: tuple[Any, ...], value: Any) -> Any:
+    if not path:
+        return value
+    tree[path[0]] = _replaced(tree[path[0]], path[1:], value)
+    return tree
+
+
+@settings(suppress_health_check=[HealthCheck.too_slow])
+@given(messages, msgpack_values, st.data())
+def test_a_valid_message_with_any_part_replaced_raises_only_wire_error(
+    msg: Any, value: Any, data: st.DataObject
+) -> None:
+    """Random msgpack values where the schema expects something else, at every depth."""
+    tree = msgpack.unpackb(encode_message(msg), raw=False, strict_map_key=False)
+    path = data.draw(st.sampled_from(_paths(tree)))
+    with contextlib.suppress(WireError):
+        decode_message(pack(_replaced(tree, path, value)))
 
 
 def test_accept_for_session_counts_malformed_and_foreign_and_passes_the_rest() -> None:

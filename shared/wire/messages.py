@@ -1,8 +1,9 @@
 """Model and control messages: frozen dataclasses carried as msgpack.
 
 Every message is one msgpack array ``[MESSAGE_VERSION, tag, field, field, ...]`` with the
-fields in dataclass order (packed with ``use_bin_type=True``; unpacked with ``raw=False`` and
-``strict_map_key=True``). Tags:
+fields in dataclass order: str as msgpack str, bytes as bin, ints in their shortest form, floats
+as float64 (the bytes msgpack-python's ``packb(..., use_bin_type=True)`` writes). Map keys are
+strings. Tags:
 
 ====  ==================  ==========================================================
 tag   message             fields
@@ -33,23 +34,41 @@ Object ids are u16 (they are carried in kinematic samples as u16); object versio
 here (kinematic samples carry their low 16 bits). Floats are IEEE doubles and must be finite.
 Times are integer nanoseconds of the named clock.
 
-:func:`encode_message` validates a message before packing it and :func:`decode_message`
-validates what it unpacked with the same rules; both raise only
-:class:`~shared.errors.WireError`. :func:`check_message` runs the validation alone.
+The schema is a set of msgspec Structs, one per dataclass (section "wire schema"):
+:func:`decode_message` has msgspec decode and validate the bytes in one pass into them, then
+builds the dataclass; :func:`encode_message` has msgspec.convert validate the dataclass's
+values against the same structs (accepting numpy scalars and ints for floats) before msgspec
+packs them. Both raise only :class:`~shared.errors.WireError`, naming the field
+(``SceneSnapshot.objects[2].geometry.radius_m = -1.0: Expected `float` > 0.0``).
+:func:`check_message` runs the validation alone.
 """
 
 from __future__ import annotations
 
 import math
-import numbers
 import re
-from collections.abc import Callable, Sequence
+import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar, Literal, Protocol, TypeAlias, TypeVar
+from types import UnionType
+from typing import (
+    Annotated,
+    Any,
+    ClassVar,
+    Literal,
+    Protocol,
+    TypeAlias,
+    TypeVar,
+    Union,
+    cast,
+    get_args,
+    get_origin,
+)
 
-import msgpack
+import msgspec
 import numpy as np
 import numpy.typing as npt
+from msgspec import Meta
 
 from shared.errors import ConfigError, WireError
 from shared.keys import check_session
@@ -363,112 +382,389 @@ Message: TypeAlias = (
     | Status
 )
 
-# ---------------------------------------------------------------------------- field codecs
-# Each codec is (to_wire, from_wire); both validate and raise WireError naming the field.
+# ---------------------------------------------------------------------------- wire schema
+# Each dataclass above has a msgspec Struct here that is its wire form (array_like: a msgpack
+# array of the fields in order, nothing more, nothing less). msgspec checks the types and the
+# Meta bounds while it decodes, and while msgspec.convert builds a struct from a dataclass's
+# values when encoding; __post_init__ checks what a type cannot say and raises ValueError,
+# which msgspec reports as a ValidationError at that struct's path (see _named).
 
-_Conv = Callable[[Any, str], Any]
-
-
-def _uint(bits: int) -> _Conv:
-    top = (1 << bits) - 1
-
-    def conv(v: Any, where: str) -> int:
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral) or not 0 <= int(v) <= top:
-            raise WireError(f"{where} = {v!r}: must be an integer in 0..{top}")
-        return int(v)
-
-    return conv
-
-
-_u16 = _uint(16)
-_u32 = _uint(32)
-_u64 = _uint(64)
-
-
-def _i64(v: Any, where: str) -> int:
-    if (
-        isinstance(v, bool)
-        or not isinstance(v, numbers.Integral)
-        or not _I64_MIN <= int(v) <= _I64_MAX
-    ):
-        raise WireError(f"{where} = {v!r}: must be a 64-bit signed integer")
-    return int(v)
+_FLOAT_MAX = sys.float_info.max
+_Finite = Annotated[float, Meta(ge=-_FLOAT_MAX, le=_FLOAT_MAX)]  # NaN fails both bounds
+_NonNegative = Annotated[float, Meta(ge=0.0, le=_FLOAT_MAX)]
+_Positive = Annotated[float, Meta(gt=0.0, le=_FLOAT_MAX)]
+_U16 = Annotated[int, Meta(ge=0, le=2**16 - 1)]
+_U32 = Annotated[int, Meta(ge=0, le=2**32 - 1)]
+_U64 = Annotated[int, Meta(ge=0)]  # msgspec bounds stop at i64: _validated checks ≤ _U64_MAX
+_U64_MAX = 2**64 - 1
+_I64 = Annotated[int, Meta(ge=_I64_MIN, le=_I64_MAX)]
+_Role = Annotated[str, Meta(pattern=_ROLE_RE.pattern)]
+_Name = Annotated[str, Meta(min_length=1, max_length=MAX_NAME_CHARS)]
+_Text = Annotated[str, Meta(max_length=MAX_TEXT_CHARS)]
+_State = Annotated[str, Meta(max_length=64)]
+_StatusKey = Annotated[str, Meta(min_length=1, max_length=64)]
+_SHAPE_PARAMETERS = {
+    "box": ("half_extents_m",),
+    "sphere": ("radius_m",),
+    "cylinder": ("radius_m", "height_m"),
+    "capsule": ("radius_m", "height_m"),
+    "plane": (),
+}
 
 
-def _finite(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, numbers.Real):
-        raise WireError(f"{where} = {v!r}: must be a number")
-    f = float(v)
-    if not math.isfinite(f):
-        raise WireError(f"{where} = {v!r}: must be finite")
-    return f
+class _Wire(msgspec.Struct, array_like=True, forbid_unknown_fields=True):
+    """A msgpack array of exactly these fields. A message's body sets ``kw_only=True`` (msgspec
+    does not inherit it) so that :func:`_enveloped` can put the envelope in front: msgspec,
+    like dataclasses, orders keyword-only fields after the others."""
 
 
-def _nonneg(v: Any, where: str) -> float:
-    f = _finite(v, where)
-    if f < 0.0:
-        raise WireError(f"{where} = {v!r}: must be ≥ 0")
-    return f
+class _PrimitiveWire(_Wire, tag=0):
+    shape: Shape
+    half_extents_m: tuple[_Positive, _Positive, _Positive] | None
+    radius_m: _Positive | None
+    height_m: _Positive | None
+
+    def __post_init__(self) -> None:
+        used = _SHAPE_PARAMETERS[self.shape]
+        for name in ("half_extents_m", "radius_m", "height_m"):
+            value = getattr(self, name)
+            if name in used and value is None:
+                raise ValueError(f"{name}: required for a {self.shape}")
+            if name not in used and value is not None:
+                raise ValueError(f"{name} = {value!r}: not used by a {self.shape}, must be None")
 
 
-def _positive(v: Any, where: str) -> float:
-    f = _finite(v, where)
-    if f <= 0.0:
-        raise WireError(f"{where} = {v!r}: must be > 0")
-    return f
+class _MeshWire(_Wire, tag=1):
+    vertices: bytes
+    indices: bytes
 
-
-def _bool(v: Any, where: str) -> bool:
-    if type(v) is not bool:
-        raise WireError(f"{where} = {v!r}: must be a bool")
-    return v
-
-
-def _seq(v: Any, where: str, n: int | None = None) -> Sequence[Any]:
-    if not isinstance(v, list | tuple):
-        raise WireError(f"{where} = {v!r}: must be an array")
-    if n is not None and len(v) != n:
-        raise WireError(f"{where}: {len(v)} elements, expected {n}")
-    return v
-
-
-def _vec3(v: Any, where: str) -> Vec3:
-    x, y, z = _seq(v, where, 3)
-    return (_finite(x, where), _finite(y, where), _finite(z, where))
-
-
-def _quat(v: Any, where: str) -> Quat:
-    x, y, z, w = _seq(v, where, 4)
-    q = (_finite(x, where), _finite(y, where), _finite(z, where), _finite(w, where))
-    if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > UNIT_TOLERANCE:
-        raise WireError(f"{where} = {v!r}: not a unit quaternion (x, y, z, w)")
-    return q
-
-
-def _text(max_chars: int, min_chars: int = 0) -> _Conv:
-    def conv(v: Any, where: str) -> str:
-        if type(v) is not str or not min_chars <= len(v) <= max_chars:
-            raise WireError(
-                f"{where} = {v!r}: must be a string of {min_chars}..{max_chars} characters"
+    def __post_init__(self) -> None:
+        nv, ni = len(self.vertices), len(self.indices)
+        if nv % 12 or ni % 12:
+            raise ValueError(
+                f"{nv} vertex bytes and {ni} index bytes must both be multiples of 12 "
+                "(3 × float32, 3 × uint32)"
             )
-        return v
-
-    return conv
-
-
-def _role(v: Any, where: str) -> str:
-    if type(v) is not str or not _ROLE_RE.match(v):
-        raise WireError(f"{where} = {v!r}: must match {_ROLE_RE.pattern}")
-    return v
+        if not nv or not ni:
+            raise ValueError("a mesh needs at least one vertex and one triangle")
+        if not bool(np.isfinite(np.frombuffer(self.vertices, dtype="<f4")).all()):
+            raise ValueError("non-finite vertex coordinate")
+        top = int(np.frombuffer(self.indices, dtype="<u4").max())
+        if top >= nv // 12:
+            raise ValueError(f"index {top} out of range for {nv // 12} vertices")
 
 
-def _session(v: Any, where: str) -> str:
-    if type(v) is not str:
-        raise WireError(f"{where} = {v!r}: must be a string")
+class _ImpedanceWire(_Wire):
+    stiffness_n_m: _NonNegative
+    damping_n_s_m: _NonNegative
+    friction: _NonNegative
+    mass_kg: _NonNegative
+
+
+class _ObjectAddedWire(_Wire, kw_only=True):
+    object_id: _U16
+    version: _U32
+    name: _Name
+    geometry: _PrimitiveWire | _MeshWire
+    impedance: _ImpedanceWire
+    position_m: tuple[_Finite, _Finite, _Finite]
+    orientation_xyzw: tuple[_Finite, _Finite, _Finite, _Finite]
+    static: bool
+    motion: dict[str, Any] | None
+
+    def __post_init__(self) -> None:
+        q = self.orientation_xyzw
+        if abs(math.sqrt(sum(c * c for c in q)) - 1.0) > UNIT_TOLERANCE:
+            raise ValueError(f"orientation_xyzw = {q!r}: not a unit quaternion (x, y, z, w)")
+        if self.motion is not None:
+            _check_json_like(self.motion, "motion", 0)
+
+
+def _check_json_like(v: Any, where: str, depth: int) -> None:
+    """Raise ValueError unless ``v`` is None, a bool, an i64, a finite float, a str, or lists
+    and str-keyed dicts of those nested at most MAX_MOTION_DEPTH deep."""
+    if depth > MAX_MOTION_DEPTH:
+        raise ValueError(f"{where}: nested deeper than {MAX_MOTION_DEPTH}")
+    t = type(v)
+    if v is None or t is bool or t is str:
+        return
+    if t is int:
+        if not _I64_MIN <= v <= _I64_MAX:
+            raise ValueError(f"{where} = {v!r}: must be a 64-bit signed integer")
+    elif t is float:
+        if not math.isfinite(v):
+            raise ValueError(f"{where} = {v!r}: must be finite")
+    elif t is list or t is tuple:
+        for i, x in enumerate(v):
+            _check_json_like(x, f"{where}[{i}]", depth + 1)
+    elif t is dict:
+        for key, x in v.items():
+            if type(key) is not str:
+                raise ValueError(f"{where}: key {key!r} is not a string")
+            _check_json_like(x, f"{where}.{key}", depth + 1)
+    else:
+        raise ValueError(f"{where}: {t.__name__} is not allowed (JSON-like values only)")
+
+
+def _check_unique(ids: list[int], where: str) -> None:
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"{where}: duplicate object id")
+
+
+def _check_session(session: str) -> None:
     try:
-        return check_session(v)
+        check_session(session)
     except ConfigError as e:
-        raise WireError(f"{where}: {e}") from e
+        raise ValueError(str(e)) from e
+
+
+class _ObjectRemovedWire(_Wire, kw_only=True):
+    object_id: _U16
+    version: _U32
+
+
+class _GeometryUpdateWire(_Wire, kw_only=True):
+    object_id: _U16
+    version: _U32
+    geometry: _PrimitiveWire | _MeshWire
+
+
+class _ImpedanceUpdateWire(_Wire, kw_only=True):
+    object_id: _U16
+    version: _U32
+    impedance: _ImpedanceWire
+
+
+class _SceneSnapshotWire(_Wire, kw_only=True):
+    scene_version: _U32
+    objects: tuple[_ObjectAddedWire, ...]
+
+    def __post_init__(self) -> None:
+        _check_unique([o.object_id for o in self.objects], "objects")
+
+
+class _ModelChunkWire(_Wire, kw_only=True):
+    object_id: _U16
+    version: _U32
+    index: _U32
+    count: _U32
+    total_bytes: _U64
+    data: bytes
+
+    def __post_init__(self) -> None:
+        if self.count < 1 or self.index >= self.count:
+            raise ValueError(f"index {self.index} of count {self.count}: need 0 ≤ index < count")
+        if len(self.data) > self.total_bytes:
+            raise ValueError(f"{len(self.data)} data bytes exceed total_bytes {self.total_bytes}")
+
+
+class _SnapshotRequestWire(_Wire, kw_only=True):
+    object_ids: tuple[_U16, ...] | None
+
+    def __post_init__(self) -> None:
+        if self.object_ids is not None:
+            _check_unique(list(self.object_ids), "object_ids")
+
+
+class _ClockProbeWire(_Wire, kw_only=True):
+    probe_id: _U32
+    t1_ns: _U64
+
+
+class _ClockReplyWire(_Wire, kw_only=True):
+    probe_id: _U32
+    t1_ns: _U64
+    t2_ns: _U64
+    t3_ns: _U64
+
+
+class _HeartbeatWire(_Wire, kw_only=True):
+    role: _Role
+    seq: _U32
+    now_ns: _U64
+    state: _State
+
+
+class _SessionStartWire(_Wire, kw_only=True):
+    session: str
+    role: _Role
+    epoch: _U64
+
+    def __post_init__(self) -> None:
+        _check_session(self.session)
+
+
+class _SessionStopWire(_Wire, kw_only=True):
+    session: str
+    role: _Role
+    reason: _Text
+    epoch: _U64
+
+    def __post_init__(self) -> None:
+        _check_session(self.session)
+
+
+class _StatusWire(_Wire, kw_only=True):
+    role: _Role
+    now_ns: _U64
+    codes: dict[_StatusKey, _I64]
+    values: dict[_StatusKey, _Finite]
+    text: _Text
+
+
+class _Header(msgspec.Struct, array_like=True):
+    """The first two elements of every message; decoding skips the rest."""
+
+    version: int
+    tag: int
+
+
+def _enveloped(body: type[_Wire]) -> type[_Wire]:
+    """The struct of a whole message: ``[MESSAGE_VERSION, tag, *body fields]``."""
+    name = body.__name__.replace("Wire", "Message")
+    envelope = [("message_version", int), ("message_tag", int)]
+    return cast(type[_Wire], msgspec.defstruct(name, envelope, bases=(body,)))
+
+
+# ---------------------------------------------------------------------------- conversions
+
+
+def _geometry(w: _PrimitiveWire | _MeshWire) -> Geometry:
+    if isinstance(w, _MeshWire):
+        return TriangleMesh(w.vertices, w.indices)
+    return Primitive(w.shape, w.half_extents_m, w.radius_m, w.height_m)
+
+
+def _impedance(w: _ImpedanceWire) -> Impedance:
+    return Impedance(w.stiffness_n_m, w.damping_n_s_m, w.friction, w.mass_kg)
+
+
+def _object(w: _ObjectAddedWire) -> ObjectAdded:
+    return ObjectAdded(
+        w.object_id,
+        w.version,
+        w.name,
+        _geometry(w.geometry),
+        _impedance(w.impedance),
+        w.position_m,
+        w.orientation_xyzw,
+        w.static,
+        w.motion,
+    )
+
+
+def _geometry_update(w: _GeometryUpdateWire) -> GeometryUpdate:
+    return GeometryUpdate(w.object_id, w.version, _geometry(w.geometry))
+
+
+def _impedance_update(w: _ImpedanceUpdateWire) -> ImpedanceUpdate:
+    return ImpedanceUpdate(w.object_id, w.version, _impedance(w.impedance))
+
+
+def _snapshot(w: _SceneSnapshotWire) -> SceneSnapshot:
+    return SceneSnapshot(w.scene_version, tuple(map(_object, w.objects)))
+
+
+@dataclass(frozen=True, slots=True)
+class _Kind:
+    """One message type: its dataclass, its wire struct (envelope included), the decoder of
+    that struct and the function from a decoded struct to the dataclass."""
+
+    cls: type
+    wire: type[_Wire]
+    decoder: msgspec.msgpack.Decoder[Any]
+    public: Callable[[Any], Any]
+    u64_fields: tuple[str, ...]
+
+
+def _kind(cls: type, body: type[_Wire], public: Callable[[Any], Any] | None = None) -> _Kind:
+    wire = _enveloped(body)
+
+    def flat(w: Any) -> Any:  # a message of plain fields: the dataclass of the same values
+        return cls(*msgspec.structs.astuple(w)[2:])
+
+    u64 = tuple(f.name for f in msgspec.structs.fields(wire) if f.type == _U64)
+    return _Kind(cls, wire, msgspec.msgpack.Decoder(wire), public or flat, u64)
+
+
+_KINDS: dict[type, _Kind] = {
+    k.cls: k
+    for k in (
+        _kind(ObjectAdded, _ObjectAddedWire, _object),
+        _kind(ObjectRemoved, _ObjectRemovedWire),
+        _kind(GeometryUpdate, _GeometryUpdateWire, _geometry_update),
+        _kind(ImpedanceUpdate, _ImpedanceUpdateWire, _impedance_update),
+        _kind(SceneSnapshot, _SceneSnapshotWire, _snapshot),
+        _kind(ModelChunk, _ModelChunkWire),
+        _kind(SnapshotRequest, _SnapshotRequestWire),
+        _kind(ClockProbe, _ClockProbeWire),
+        _kind(ClockReply, _ClockReplyWire),
+        _kind(Heartbeat, _HeartbeatWire),
+        _kind(SessionStart, _SessionStartWire),
+        _kind(SessionStop, _SessionStopWire),
+        _kind(Status, _StatusWire),
+    )
+}
+_BY_TAG: dict[int, _Kind] = {k.cls.TAG: k for k in _KINDS.values()}  # type: ignore[attr-defined]
+_FIELDS: dict[type, tuple[str, ...]] = {
+    cls: tuple(f.name for f in fields(cls)) for cls in (*_KINDS, Primitive, TriangleMesh, Impedance)
+}
+#: What precedes the fields of a nested dataclass in its array: the geometry kind.
+_PREFIX: dict[type, tuple[int, ...]] = {
+    Primitive: (0,),
+    TriangleMesh: (1,),
+    Impedance: (),
+    ObjectAdded: (),
+}
+#: The fields that hold a dataclass (SceneSnapshot.objects: a tuple of them).
+_HOLDS: dict[str, tuple[type, ...]] = {
+    "geometry": (Primitive, TriangleMesh),
+    "impedance": (Impedance,),
+    "objects": (ObjectAdded,),
+}
+_FIELD_HOLDS = {cls: tuple((f, _HOLDS.get(f)) for f in names) for cls, names in _FIELDS.items()}
+_AS_IS = frozenset({int, float, str, bool, type(None), bytes})
+
+
+def _fields(v: Any, where: str) -> list[Any]:
+    """The fields of dataclass ``v`` as msgspec.convert takes them: a nested dataclass as its
+    array (it must be the dataclass, not a look-alike array), the rest made :func:`_plain`."""
+    out = []
+    for name, holds in _FIELD_HOLDS[type(v)]:
+        x = getattr(v, name)
+        if holds is None:
+            out.append(x if type(x) in _AS_IS else _plain(x))
+        elif name == "objects":
+            ok = type(x) is tuple or type(x) is list
+            out.append(
+                [_nested(o, holds, f"{where}.{name}[{i}]") for i, o in enumerate(x)] if ok else x
+            )
+        else:
+            out.append(_nested(x, holds, f"{where}.{name}"))
+    return out
+
+
+def _nested(v: Any, holds: tuple[type, ...], where: str) -> list[Any]:
+    if type(v) not in holds:
+        names = " or ".join(c.__name__ for c in holds)
+        raise WireError(f"{where}: {type(v).__name__}, expected {names}")
+    return [*_PREFIX[type(v)], *_fields(v, where)]
+
+
+def _plain(v: Any) -> Any:
+    """``v`` with tuples as lists, numpy scalars and other bytes-likes as Python values."""
+    t = type(v)
+    if t in _AS_IS:
+        return v
+    if t is tuple or t is list:
+        return [x if type(x) in _AS_IS else _plain(x) for x in v]
+    if t is dict:
+        return {k: x if type(x) in _AS_IS else _plain(x) for k, x in v.items()}
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, bytearray | memoryview):
+        return bytes(v)
+    return v
 
 
 def _bytes(v: Any, where: str) -> bytes:
@@ -477,329 +773,151 @@ def _bytes(v: Any, where: str) -> bytes:
     return bytes(v)
 
 
-def _geometry_fields(g: Primitive, where: str) -> tuple[Vec3 | None, float | None, float | None]:
-    shape = g.shape
-    if shape not in SHAPES:
-        raise WireError(f"{where}.shape = {shape!r}: must be one of {', '.join(SHAPES)}")
-    he, r, h = g.half_extents_m, g.radius_m, g.height_m
-    need = {
-        "box": (True, False, False),
-        "sphere": (False, True, False),
-        "cylinder": (False, True, True),
-        "capsule": (False, True, True),
-        "plane": (False, False, False),
-    }[shape]
-    for name, value, needed in zip(
-        ("half_extents_m", "radius_m", "height_m"), (he, r, h), need, strict=True
-    ):
-        if needed and value is None:
-            raise WireError(f"{where}.{name}: required for a {shape}")
-        if not needed and value is not None:
-            raise WireError(f"{where}.{name} = {value!r}: not used by a {shape}, must be None")
-    ohe: Vec3 | None = None
-    if he is not None:
-        ohe = _vec3(he, f"{where}.half_extents_m")
-        if min(ohe) <= 0.0:
-            raise WireError(f"{where}.half_extents_m = {he!r}: must be > 0")
-    return (
-        ohe,
-        None if r is None else _positive(r, f"{where}.radius_m"),
-        None if h is None else _positive(h, f"{where}.height_m"),
-    )
+# ---------------------------------------------------------------------------- error messages
+
+_MISSING = object()
+_ERROR_RE = re.compile(r"(?P<reason>.*?)(?: - at `(?P<key>key` in `)?\$(?P<path>[^`]*)`)?", re.S)
+_FINITE_BOUNDS = (f"`float` >= {-_FLOAT_MAX!r}", f"`float` <= {_FLOAT_MAX!r}")
 
 
-def _check_mesh(vertices: bytes, indices: bytes, where: str) -> None:
-    if len(vertices) % 12 or len(indices) % 12:
-        raise WireError(
-            f"{where}: {len(vertices)} vertex bytes and {len(indices)} index bytes must both "
-            "be multiples of 12 (3 × float32, 3 × uint32)"
-        )
-    if not vertices or not indices:
-        raise WireError(f"{where}: a mesh needs at least one vertex and one triangle")
-    v = np.frombuffer(vertices, dtype="<f4")
-    if not bool(np.isfinite(v).all()):
-        raise WireError(f"{where}: non-finite vertex coordinate")
-    i = np.frombuffer(indices, dtype="<u4")
-    top = int(i.max())
-    if top >= len(vertices) // 12:
-        raise WireError(f"{where}: index {top} out of range for {len(vertices) // 12} vertices")
+def _is_struct(tp: Any) -> bool:
+    return isinstance(tp, type) and issubclass(tp, msgspec.Struct)
 
 
-def _geometry_to(g: Any, where: str) -> list[Any]:
-    if type(g) is Primitive:
-        he, r, h = _geometry_fields(g, where)
-        return [0, g.shape, None if he is None else list(he), r, h]
-    if type(g) is TriangleMesh:
-        vb, ib = _bytes(g.vertices, f"{where}.vertices"), _bytes(g.indices, f"{where}.indices")
-        _check_mesh(vb, ib, where)
-        return [1, vb, ib]
-    raise WireError(f"{where}: {type(g).__name__} is not a Primitive or TriangleMesh")
+def _resolve(tp: Any, value: Any) -> Any:
+    """``tp`` without Annotated and None; of a union of tagged structs, ``value``'s member."""
+    while True:
+        if get_origin(tp) is Annotated:
+            tp = get_args(tp)[0]
+        elif get_origin(tp) in (Union, UnionType):
+            members = [a for a in get_args(tp) if a is not type(None)]
+            tag = value[0] if isinstance(value, list) and value else _MISSING
+            tagged = [a for a in members if _is_struct(a) and a.__struct_config__.tag == tag]
+            tp = (tagged or members)[0]
+        else:
+            return tp
 
 
-def _geometry_from(v: Any, where: str) -> Geometry:
-    items = _seq(v, where)
-    if len(items) == 5 and items[0] == 0 and type(items[0]) is int:
-        shape = items[1]
-        if shape not in SHAPES:
-            raise WireError(f"{where}.shape = {shape!r}: must be one of {', '.join(SHAPES)}")
-        p = Primitive(shape, items[2], items[3], items[4])
-        he, r, h = _geometry_fields(p, where)
-        return Primitive(shape, he, r, h)
-    if len(items) == 3 and items[0] == 1 and type(items[0]) is int:
-        vb, ib = _bytes(items[1], f"{where}.vertices"), _bytes(items[2], f"{where}.indices")
-        _check_mesh(vb, ib, where)
-        return TriangleMesh(vb, ib)
-    raise WireError(f"{where}: not a geometry")
+def _bad_item(where: str, tp: Any, value: Any) -> tuple[str, Any]:
+    """The ``where`` and value of the first item of dict ``value`` that is not a ``tp``."""
+    for key, item in value.items() if isinstance(value, dict) else ():
+        try:
+            msgspec.convert(item, tp)
+        except msgspec.ValidationError:
+            return f"{where}[{key!r}]", item
+    return f"{where}[...]", _MISSING
 
 
-def _impedance_to(imp: Any, where: str) -> list[float]:
-    if type(imp) is not Impedance:
-        raise WireError(f"{where}: {type(imp).__name__} is not an Impedance")
-    return [
-        _nonneg(imp.stiffness_n_m, f"{where}.stiffness_n_m"),
-        _nonneg(imp.damping_n_s_m, f"{where}.damping_n_s_m"),
-        _nonneg(imp.friction, f"{where}.friction"),
-        _nonneg(imp.mass_kg, f"{where}.mass_kg"),
-    ]
+def _step(tp: Any, i: int) -> tuple[str, Any]:
+    """The name (``.field`` or ``[i]``) and the type of element ``i`` of an array ``tp``."""
+    if _is_struct(tp):
+        j = i - (tp.__struct_config__.tag is not None)  # a tagged struct's array starts with it
+        infos = msgspec.structs.fields(tp)
+        if j < 0:
+            return ".kind", int
+        if j < len(infos):
+            return f".{infos[j].name}", infos[j].type
+        return f"[{i}]", Any
+    args = get_args(tp)
+    if len(args) == 1 or (len(args) == 2 and args[1] is Ellipsis):
+        return f"[{i}]", args[0]
+    return f"[{i}]", args[i] if i < len(args) else Any
 
 
-def _impedance_from(v: Any, where: str) -> Impedance:
-    k, d, mu, m = _seq(v, where, 4)
-    return Impedance(
-        _nonneg(k, f"{where}.stiffness_n_m"),
-        _nonneg(d, f"{where}.damping_n_s_m"),
-        _nonneg(mu, f"{where}.friction"),
-        _nonneg(m, f"{where}.mass_kg"),
-    )
+def _named(e: msgspec.ValidationError, name: str, tp: Any, value: Any) -> WireError:
+    """``e`` as a WireError that names the field (msgspec's path ``$[4][0][3]`` in a snapshot
+    is ``SceneSnapshot.objects[0].geometry``) and quotes the bad value found in ``value``."""
+    m = _ERROR_RE.fullmatch(str(e))
+    reason, key, path = (m["reason"], m["key"], m["path"] or "") if m else (str(e), None, "")
+    for bound in _FINITE_BOUNDS:
+        reason = reason.replace(bound, "a finite `float`")
+    where = name
+    for step in re.findall(r"\[([^\]]*)\]", path):
+        tp = _resolve(tp, value)
+        if step.isdigit():
+            i = int(step)
+            suffix, tp = _step(tp, i)
+            where += suffix
+            value = value[i] if isinstance(value, list) and i < len(value) else _MISSING
+        else:  # "..." for a dict value: msgspec does not say which key
+            args = get_args(tp)
+            tp = args[1] if len(args) == 2 else Any
+            where, value = _bad_item(where, tp, value)
+    if key:
+        return WireError(f"{where}: a key: {reason}")
+    if value is _MISSING or _is_struct(_resolve(tp, value)):
+        return WireError(f"{where}: {reason}")
+    shown = repr(value)
+    return WireError(f"{where} = {shown if len(shown) <= 80 else shown[:77] + '...'}: {reason}")
 
 
-def _json_like(v: Any, where: str, depth: int) -> Any:
-    if depth > MAX_MOTION_DEPTH:
-        raise WireError(f"{where}: nested deeper than {MAX_MOTION_DEPTH}")
-    if v is None or type(v) is bool or type(v) is str:
-        return v
-    if type(v) is int:
-        return _i64(v, where)
-    if type(v) is float:
-        return _finite(v, where)
-    if isinstance(v, list | tuple):
-        return [_json_like(x, f"{where}[{i}]", depth + 1) for i, x in enumerate(v)]
-    if isinstance(v, dict):
-        out: dict[str, Any] = {}
-        for key, x in v.items():
-            if type(key) is not str:
-                raise WireError(f"{where}: key {key!r} is not a string")
-            out[key] = _json_like(x, f"{where}.{key}", depth + 1)
-        return out
-    raise WireError(f"{where}: {type(v).__name__} is not allowed (JSON-like values only)")
+# ---------------------------------------------------------------------------- encode / decode
+
+_ENCODER = msgspec.msgpack.Encoder()
+_HEADER = msgspec.msgpack.Decoder(_Header)
 
 
-def _motion(v: Any, where: str) -> dict[str, Any] | None:
-    if v is None:
-        return None
-    if not isinstance(v, dict):
-        raise WireError(f"{where}: must be a dict or None")
-    out: dict[str, Any] = _json_like(v, where, 0)
-    return out
-
-
-def _name_map(value_conv: _Conv) -> _Conv:
-    def conv(v: Any, where: str) -> dict[str, Any]:
-        if not isinstance(v, dict):
-            raise WireError(f"{where}: must be a dict")
-        out = {}
-        for key, x in v.items():
-            if type(key) is not str or not 1 <= len(key) <= 64:
-                raise WireError(f"{where}: key {key!r} must be a string of 1..64 characters")
-            out[key] = value_conv(x, f"{where}.{key}")
-        return out
-
-    return conv
-
-
-def _opt_ids(v: Any, where: str) -> list[int] | None:
-    if v is None:
-        return None
-    ids = [_u16(x, f"{where}[{i}]") for i, x in enumerate(_seq(v, where))]
-    if len(set(ids)) != len(ids):
-        raise WireError(f"{where}: duplicate object id")
-    return ids
-
-
-def _opt_ids_from(v: Any, where: str) -> tuple[int, ...] | None:
-    ids = _opt_ids(v, where)
-    return None if ids is None else tuple(ids)
-
-
-def _same(conv: _Conv) -> tuple[_Conv, _Conv]:
-    return conv, conv
-
-
-_OBJECT_ADDED_FIELDS: tuple[tuple[str, tuple[_Conv, _Conv]], ...] = (
-    ("object_id", _same(_u16)),
-    ("version", _same(_u32)),
-    ("name", _same(_text(MAX_NAME_CHARS, 1))),
-    ("geometry", (_geometry_to, _geometry_from)),
-    ("impedance", (_impedance_to, _impedance_from)),
-    ("position_m", (lambda v, w: list(_vec3(v, w)), _vec3)),
-    ("orientation_xyzw", (lambda v, w: list(_quat(v, w)), _quat)),
-    ("static", _same(_bool)),
-    ("motion", _same(_motion)),
-)
-
-
-def _object_to(o: Any, where: str) -> list[Any]:
-    if type(o) is not ObjectAdded:
-        raise WireError(f"{where}: {type(o).__name__} is not an ObjectAdded")
-    return [to(getattr(o, name), f"{where}.{name}") for name, (to, _) in _OBJECT_ADDED_FIELDS]
-
-
-def _object_from(v: Any, where: str) -> ObjectAdded:
-    items = _seq(v, where, len(_OBJECT_ADDED_FIELDS))
-    return ObjectAdded(
-        *(
-            frm(x, f"{where}.{name}")
-            for (name, (_, frm)), x in zip(_OBJECT_ADDED_FIELDS, items, strict=True)
-        )
-    )
-
-
-def _objects_to(v: Any, where: str) -> list[list[Any]]:
-    out = [_object_to(o, f"{where}[{i}]") for i, o in enumerate(_seq(v, where))]
-    ids = [item[0] for item in out]
-    if len(set(ids)) != len(ids):
-        raise WireError(f"{where}: duplicate object id")
-    return out
-
-
-def _objects_from(v: Any, where: str) -> tuple[ObjectAdded, ...]:
-    out = tuple(_object_from(o, f"{where}[{i}]") for i, o in enumerate(_seq(v, where)))
-    if len({o.object_id for o in out}) != len(out):
-        raise WireError(f"{where}: duplicate object id")
-    return out
-
-
-def _chunk_check(m: ModelChunk) -> None:
-    if m.count < 1 or m.index >= m.count:
-        raise WireError(f"ModelChunk: index {m.index} of count {m.count}: need 0 ≤ index < count")
-    if len(m.data) > m.total_bytes:
-        raise WireError(f"ModelChunk: {len(m.data)} data bytes exceed total_bytes {m.total_bytes}")
-
-
-_SPECS: dict[type, tuple[tuple[str, tuple[_Conv, _Conv]], ...]] = {
-    ObjectAdded: _OBJECT_ADDED_FIELDS,
-    ObjectRemoved: (("object_id", _same(_u16)), ("version", _same(_u32))),
-    GeometryUpdate: (
-        ("object_id", _same(_u16)),
-        ("version", _same(_u32)),
-        ("geometry", (_geometry_to, _geometry_from)),
-    ),
-    ImpedanceUpdate: (
-        ("object_id", _same(_u16)),
-        ("version", _same(_u32)),
-        ("impedance", (_impedance_to, _impedance_from)),
-    ),
-    SceneSnapshot: (
-        ("scene_version", _same(_u32)),
-        ("objects", (_objects_to, _objects_from)),
-    ),
-    ModelChunk: (
-        ("object_id", _same(_u16)),
-        ("version", _same(_u32)),
-        ("index", _same(_u32)),
-        ("count", _same(_u32)),
-        ("total_bytes", _same(_u64)),
-        ("data", _same(_bytes)),
-    ),
-    SnapshotRequest: (("object_ids", (_opt_ids, _opt_ids_from)),),
-    ClockProbe: (("probe_id", _same(_u32)), ("t1_ns", _same(_u64))),
-    ClockReply: (
-        ("probe_id", _same(_u32)),
-        ("t1_ns", _same(_u64)),
-        ("t2_ns", _same(_u64)),
-        ("t3_ns", _same(_u64)),
-    ),
-    Heartbeat: (
-        ("role", _same(_role)),
-        ("seq", _same(_u32)),
-        ("now_ns", _same(_u64)),
-        ("state", _same(_text(64))),
-    ),
-    SessionStart: (
-        ("session", _same(_session)),
-        ("role", _same(_role)),
-        ("epoch", _same(_u64)),
-    ),
-    SessionStop: (
-        ("session", _same(_session)),
-        ("role", _same(_role)),
-        ("reason", _same(_text(MAX_TEXT_CHARS))),
-        ("epoch", _same(_u64)),
-    ),
-    Status: (
-        ("role", _same(_role)),
-        ("now_ns", _same(_u64)),
-        ("codes", _same(_name_map(_i64))),
-        ("values", _same(_name_map(_finite))),
-        ("text", _same(_text(MAX_TEXT_CHARS))),
-    ),
-}
-_BY_TAG: dict[int, type] = {cls.TAG: cls for cls in _SPECS}  # type: ignore[attr-defined]
-_CHUNK_FIELDS = tuple(f.name for f in fields(ModelChunk))
-
-
-def _to_wire(msg: Any) -> list[Any]:
-    cls = type(msg)
-    spec = _SPECS.get(cls)
-    if spec is None:
-        if all(hasattr(msg, name) for name in _CHUNK_FIELDS):
-            return _to_wire(ModelChunk.from_chunk(msg))
-        raise WireError(f"{cls.__name__} is not a model or control message")
-    name = cls.__name__
-    body = [to(getattr(msg, f), f"{name}.{f}") for f, (to, _) in spec]
-    if cls is ModelChunk:
-        _chunk_check(msg)
-    return [MESSAGE_VERSION, cls.TAG, *body]
+def _validated(msg: Any) -> msgspec.Struct:
+    """The wire struct of ``msg``, checked; WireError if it is invalid."""
+    kind = _KINDS.get(type(msg))
+    if kind is None:
+        if all(hasattr(msg, name) for name in _FIELDS[ModelChunk]):
+            return _validated(ModelChunk.from_chunk(msg))
+        raise WireError(f"{type(msg).__name__} is not a model or control message")
+    tag: int = kind.cls.TAG  # type: ignore[attr-defined]
+    plain = [MESSAGE_VERSION, tag, *_fields(msg, kind.cls.__name__)]
+    try:
+        wire: msgspec.Struct = msgspec.convert(plain, kind.wire, builtin_types=(bytes,))
+    except msgspec.ValidationError as e:
+        raise _named(e, kind.cls.__name__, kind.wire, plain) from e
+    for name in kind.u64_fields:  # (msgpack cannot carry more; the decoder never sees more)
+        if (v := getattr(wire, name)) > _U64_MAX:
+            raise WireError(f"{kind.cls.__name__}.{name} = {v!r}: Expected `int` <= {_U64_MAX}")
+    return wire
 
 
 def check_message(msg: Message) -> None:
     """Validate ``msg`` as :func:`encode_message` would; raise WireError if invalid."""
-    _to_wire(msg)
+    _validated(msg)
 
 
 def encode_message(msg: Message | ChunkLike) -> bytes:
     """Validate and encode a model or control message (any object with the ModelChunk fields
     is encoded as a ModelChunk). Raises WireError on an invalid message."""
-    out: bytes = msgpack.packb(_to_wire(msg), use_bin_type=True)
-    return out
+    return _ENCODER.encode(_validated(msg))
+
+
+def _untyped(data: bytes | bytearray | memoryview) -> Any:
+    """``data`` decoded without a schema (to quote a bad value), or _MISSING."""
+    try:
+        return msgspec.msgpack.decode(data)
+    except (msgspec.DecodeError, RecursionError):
+        return _MISSING
 
 
 def decode_message(data: bytes | bytearray | memoryview) -> Message:
     """Decode and validate a model or control message. Raises only WireError."""
     if not isinstance(data, bytes | bytearray | memoryview):
         raise WireError(f"message must be bytes, got {type(data).__name__}")
+    name: str = "message"
+    tp: type[msgspec.Struct] = _Header
     try:
-        obj = msgpack.unpackb(data, raw=False, use_list=True, strict_map_key=True)
-    except (msgpack.UnpackException, ValueError, TypeError) as e:
+        header = _HEADER.decode(data)
+        version, tag = header.version, header.tag
+        if version != MESSAGE_VERSION:
+            raise WireError(f"message format version {version!r}, expected {MESSAGE_VERSION}")
+        kind = _BY_TAG.get(tag)
+        if kind is None:
+            raise WireError(f"message tag {tag!r}: unknown")
+        name, tp = kind.cls.__name__, kind.wire
+        wire = kind.decoder.decode(data)
+    except msgspec.ValidationError as e:
+        raise _named(e, name, tp, _untyped(data)) from e
+    except msgspec.DecodeError as e:  # (msgspec < 0.23 raised UnicodeDecodeError, TypeError)
         raise WireError(f"not a msgpack message: {e}") from e
-    if not isinstance(obj, list) or len(obj) < 2:
-        raise WireError("message: expected an array [version, tag, fields...]")
-    version, tag = obj[0], obj[1]
-    if type(version) is not int or version != MESSAGE_VERSION:
-        raise WireError(f"message format version {version!r}, expected {MESSAGE_VERSION}")
-    cls = _BY_TAG.get(tag) if type(tag) is int else None
-    if cls is None:
-        raise WireError(f"message tag {tag!r}: unknown")
-    spec = _SPECS[cls]
-    body = obj[2:]
-    name = cls.__name__
-    if len(body) != len(spec):
-        raise WireError(f"{name}: {len(body)} fields, expected {len(spec)}")
-    msg: Message = cls(
-        *(frm(v, f"{name}.{f}") for (f, (_, frm)), v in zip(spec, body, strict=True))
-    )
-    if type(msg) is ModelChunk:
-        _chunk_check(msg)
+    except RecursionError as e:  # msgspec's guard against deep nesting (in motion, say)
+        raise WireError(f"{name}: nested too deeply") from e
+    msg: Message = kind.public(wire)
     return msg
 
 
