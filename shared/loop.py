@@ -21,7 +21,7 @@ import ctypes.util
 import sys
 import threading
 import time
-from collections import deque
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -57,28 +57,47 @@ class PeriodSummary:
 
 
 class PeriodStats:
-    """Periods between step starts and step durations, over a sliding window."""
+    """Periods between step starts and step durations, over a sliding window.
+
+    The window is two rings of int64 allocated up front (2 × 8 B × ``window``: 1.9 MB at the
+    default): recording is two stores and never allocates. Two deques of Python ints held
+    the same window in about 40 B per value and filled over its first two minutes at 1 kHz,
+    a daemon's memory growing by 9.2 MB meanwhile (tracemalloc; read as a leak by the soak,
+    finding 9)."""
 
     def __init__(self, window: int = 120_000) -> None:
-        self._periods_ns: deque[int] = deque(maxlen=window)
-        self._steps_ns: deque[int] = deque(maxlen=window)
+        if window < 1:
+            raise ValueError(f"PeriodStats needs window >= 1, got {window}")
+        self._window = window
+        self._periods_ns = array("q", bytes(8 * window))
+        self._steps_ns = array("q", bytes(8 * window))
+        self._n_periods = 0
         self._last_start_ns: int | None = None
         self.steps = 0
         self.missed = 0
 
     def record(self, start_ns: int, end_ns: int) -> None:
         if self._last_start_ns is not None:
-            self._periods_ns.append(start_ns - self._last_start_ns)
+            self._periods_ns[self._n_periods % self._window] = start_ns - self._last_start_ns
+            self._n_periods += 1
         self._last_start_ns = start_ns
-        self._steps_ns.append(end_ns - start_ns)
+        self._steps_ns[self.steps % self._window] = end_ns - start_ns
         self.steps += 1
 
+    def _ordered(self, ring: array[int], n: int) -> np.ndarray:
+        """The ring's last ``min(n, window)`` values, oldest first, as float64."""
+        values = np.frombuffer(ring, dtype=np.int64)
+        if n <= self._window:
+            return values[:n].astype(float)
+        k = n % self._window
+        return np.concatenate([values[k:], values[:k]]).astype(float)
+
     def periods_ms(self) -> np.ndarray:
-        return np.asarray(self._periods_ns, dtype=float) / 1e6
+        return self._ordered(self._periods_ns, self._n_periods) / 1e6
 
     def summary(self) -> PeriodSummary:
-        periods = np.asarray(self._periods_ns, dtype=float)
-        steps = np.asarray(self._steps_ns, dtype=float)
+        periods = self._ordered(self._periods_ns, self._n_periods)
+        steps = self._ordered(self._steps_ns, self.steps)
         if periods.size == 0:
             nan = float("nan")
             return PeriodSummary(self.steps, self.missed, nan, nan, nan, nan, nan, nan, nan)

@@ -26,6 +26,31 @@ def test_period_stats_summary_from_known_periods() -> None:
     assert s.step_p50_us == pytest.approx(50.0)
 
 
+def test_period_stats_window_wraps_oldest_first_without_allocating() -> None:
+    import tracemalloc
+
+    stats = PeriodStats(window=100)
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        t = 0
+        for i in range(1000):
+            t += 1_000_000 + i  # periods grow by 1 ns a step: their order shows
+            stats.record(t, t + i)
+        grown = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert grown < 4096  # a few ints, not one per step
+    periods = stats.periods_ms()
+    assert (
+        len(periods) == 100 and periods[0] == pytest.approx(1.000900) and periods[-1] > periods[0]
+    )
+    s = stats.summary()
+    assert s.steps == 1000 and s.step_p50_us == pytest.approx(0.9495)
+    with pytest.raises(ValueError, match="window >= 1, got 0"):
+        PeriodStats(window=0)
+
+
 def test_empty_stats_are_nan() -> None:
     s = PeriodStats().summary()
     assert s.steps == 0 and s.rate_hz != s.rate_hz
