@@ -56,6 +56,7 @@ from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
 from remote_daemon.stage import Stage, StageInput, make_stage
 from shared.arrivals import ArrivalLog
 from shared.binding import Announce, PeerBinding
+from shared.deadband import ObjectDeadband
 from shared.errors import TransportError, WireError
 from shared.eventlog import EventLog
 from shared.jitter import JitterBuffer, PushResult
@@ -151,6 +152,9 @@ class RemoteCore:
         self._own_viz_arm = False
         self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
+        # which observed objects each remote sample carries: the moved ones, and each at least
+        # every 100 ms (the operator holds the rest)
+        self._deadband = ObjectDeadband()
         self.ink = InkRecorder()
         self.viz = viz if viz is not None and viz.enabled else None
         if self._viz_arm is None and self.viz is not None:
@@ -534,12 +538,16 @@ class RemoteCore:
         st = self.stage.state()
         vel = self.config.publish_velocities
         objs = []
+        keep = self._deadband.keep
         for oid, obs in self.stage.observed_objects().items():
             s = self.scene.objects[oid]
+            version = kin_version(s.version)
+            if not keep(oid, version, obs.position_m, obs.orientation_xyzw, now_ns):
+                continue  # unchanged: the operator holds its last pose (shared.deadband)
             objs.append(
                 ObjectState(
                     oid,
-                    kin_version(s.version),
+                    version,
                     obs.position_m,
                     obs.orientation_xyzw,
                     obs.velocity_m_s if vel else None,
@@ -693,6 +701,8 @@ class RemoteCore:
         counters["lost"] = js.lost  # seqs that never arrived (the buffer knows, not a slot)
         counters["kin_received"] = self._kin.received  # handed off by the transport
         counters["kin_overwritten"] = self._kin.overwritten  # the tick fell behind the ring
+        counters["objects_sent"] = self._deadband.kept  # object states the samples carried
+        counters["objects_held"] = self._deadband.skipped  # left out as unchanged
         out: dict[str, Any] = {
             "counters": counters,
             "epoch": self.epoch,

@@ -43,6 +43,7 @@ from remote_daemon.observer import Observation, Observer
 from remote_daemon.robot import MarkerContact, RobotDriver, RobotState, SimRobot
 from remote_daemon.scene import Scene, SceneConfig
 from shared import quat as qt
+from shared.deadband import FORGET_NS
 from shared.eventlog import EventLog
 from shared.wire.kinematic import OperatorSample
 from shared.wire.messages import Primitive, TriangleMesh
@@ -183,6 +184,10 @@ class ControlStage:
         # sample yet); bench.loops joins it with the command stage's uses_log
         self.world_log = EventLog(3, cfg.loop_c_capacity)
         self.input = StageInput()
+        # the operator's twin poses by object, with when each was last carried
+        self._twin: dict[int, tuple[Pose, int]] = {}
+        self._twin_seq: int | None = None
+        self._twin_swept_ns = 0
         self._holding = False
         self._next_control_ns: int | None = None
         self._cmd_pos: np.ndarray | None = None
@@ -337,7 +342,7 @@ class ControlStage:
         # operator orientation → tool orientation
         tool_q = cfg.tool_orientation_xyzw
         q_in = qt.mul(op.ee_orientation_xyzw, tool_q) if cfg.follow_orientation else tool_q
-        twin = {o.object_id: Pose(o.position_m, o.orientation_xyzw) for o in op.objects}
+        twin = self._twin_poses(op, now_ns)
         real: dict[int, Pose] = {}
         for oid in twin:
             obs = observed.get(oid)
@@ -394,6 +399,21 @@ class ControlStage:
         if getattr(self.robot, "ticks", None) is None:
             self.executed_log.add(op.seq, now_ns)
         c["commands"] += 1
+
+    def _twin_poses(self, op: OperatorSample, now_ns: int) -> dict[int, Pose]:
+        """The twin poses the operator rendered against: the ones its sample carries, and the
+        last of each it left out as unchanged (shared.deadband); an object not heard of for
+        FORGET_NS has left the twin."""
+        cache = self._twin
+        if op.seq != self._twin_seq:
+            self._twin_seq = op.seq
+            for o in op.objects:
+                cache[o.object_id] = (Pose(o.position_m, o.orientation_xyzw), now_ns)
+            if now_ns - self._twin_swept_ns >= FORGET_NS:
+                self._twin_swept_ns = now_ns
+                for oid in [k for k, (_, t) in cache.items() if now_ns - t > FORGET_NS]:
+                    del cache[oid]
+        return {oid: pose for oid, (pose, _) in cache.items()}
 
     def results(self) -> dict[str, Any]:
         """Everything the core's stats need from the stage (plain data: it crosses a pipe)."""

@@ -211,9 +211,13 @@ def test_snapshot_model_clock_status_and_echo() -> None:
     assert reply.probe_id == 7 and reply.t2_ns == 4 * MS + OFFSET_NS and reply.t3_ns >= reply.t2_ns
     sts = [decode_message(r.payload) for r in status.drain()]
     assert sts and all(isinstance(s, Status) and s.role == "remote" for s in sts)
-    last = decode_remote(kin_in.drain()[-1].payload)
+    samples = [decode_remote(r.payload) for r in kin_in.drain()]
+    last = samples[-1]
     assert last.echo_seq == 123 and last.echo_hold_us > 0
-    assert {o.object_id for o in last.objects} == {1, 2}
+    # the first sample carries every object; later ones the moving board (the static table
+    # again only at its refresh: shared.deadband)
+    assert {o.object_id for o in samples[0].objects} == {1, 2}
+    assert {o.object_id for o in last.objects} == {2}
     core.close()
 
 
