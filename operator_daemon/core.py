@@ -50,8 +50,9 @@ only stores them; its own thread logs.
 ALARM: no remote kinematics for ``alarm_timeout_ms`` (or none yet after start-up). The force is
 zero and the proxy reset; kinematics resuming end the alarm.
 
-The pieces are objects the core builds once and calls through methods bound once: each tick
-costs no more calls or attribute chains than the single class it was.
+The pieces are objects the core builds once and calls through methods bound once (no
+allocation for the hand-offs): a tick makes as many Python calls as it did when all of this
+was one class (385 per tick in a simulated drawing).
 """
 
 from __future__ import annotations
