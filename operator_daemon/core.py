@@ -52,7 +52,7 @@ zero and the proxy reset; kinematics resuming end the alarm.
 
 The pieces are objects the core builds once and calls through methods bound once (no
 allocation for the hand-offs): a tick makes as many Python calls as it did when all of this
-was one class (385 per tick in a simulated drawing).
+was one class.
 """
 
 from __future__ import annotations
