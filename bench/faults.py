@@ -1,5 +1,6 @@
 """``teleop-bench faults``: the fault and fuzz campaign against running daemons (issue 12,
-build 7): live, on loopback, through the link emulator (:class:`bench.live.LiveSession`).
+build 7): live, on loopback, through the link emulator (:class:`bench.live.LiveSession`), or
+through a TLS ``teleop-router`` for the router restarts.
 
 Cases, each reported with: survived (both daemons alive at the end), robot displacement caused
 (how far the robot's end effector moved during the fault beyond what it moved in as long a
@@ -16,15 +17,27 @@ about the state, and each daemon's RSS before and after (``/proc/PID/status``):
   restarted daemon's readiness.
 * ``fuzz``: a third Zenoh peer (its own session) connected straight to both daemons publishes
   on every key of the session: random bytes, mutated valid messages, replays of captured ones,
-  and well-formed messages spoofing each role (a foreign operator or remote instance, forged
-  ``SessionStart``/``SessionStop``, snapshot queries). ``--fuzz-messages`` in total (10⁶,
-  10⁵ with ``--quick``) at ``--fuzz-rate`` per second; the remote's loop rate during the fuzz
-  is reported beside its rate before (finding 8).
+  well-formed messages under a foreign identity (a foreign operator or remote instance, one in
+  three claiming the other role on its key; forged ``SessionStart``/``SessionStop``, snapshot
+  queries), and implausible ones under the operator's own identity (its tag, sequence numbers
+  just ahead of its own: positions outside the workspace, jumps, absurd forces and
+  velocities, far twin objects). ``--fuzz-messages`` in total (10⁶, 10⁵ with ``--quick``;
+  the unit tests run none) at up to ``--fuzz-rate`` per second, outside the operator's
+  identity and inside it in two halves: outside it the robot must not move at all; inside it
+  (only authentication refuses the operator's own tag, docs/security.md) it must stay inside
+  the workspace and the command's speed limit (the end effector's speed over 20 and 100 ms,
+  the remote's fastest command). The remote's missed deadlines during the fuzz are reported
+  beside those before it (finding 8).
 * ``second-operator``: another ``teleop-operator`` joins the same session for a few seconds.
+* ``router``: both daemons TLS clients of a ``teleop-router`` (:class:`RouterSession`, no
+  emulator), the router SIGKILLed and a new one started on its port ``--router-down-s``
+  later, each in a session of its own. Hold, resume and the outage come from the daemons'
+  own records (nothing can watch a router client while its router is dead).
 
 The scripted operator holds its device still at one point above a board that stands still
 (a two-row CSV path, engaged; the scene's board motion switched off), so the robot should
-not move at all: any displacement is the fault's.
+not move at all: any displacement is the fault's. A case starts once the robot has reached
+that point.
 
 The observer is a second extra Zenoh peer connected straight to both daemons (the operator
 listens on one more loopback port for it): it sees the operator's samples (``engaged`` is
@@ -32,9 +45,14 @@ false while the operator is in ALARM) and the remote's (``holding``), each at it
 send time: on one host that is ``CLOCK_MONOTONIC``, the clock the cut times are taken on,
 and unlike the arrival time here it does not depend on the niced harness being scheduled.
 
-``--soak-s 600`` adds the soak (finding 9): the session runs that long undisturbed while the
-daemons' RSS is sampled; the growth after the first minute is reported per daemon (target
-≤ 5 MB). Run it once, niced: ``nice -n 10 teleop-bench faults --soak-s 600 --only soak``.
+``soak`` (finding 9): a session of its own in which the operator draws squares (normal
+drawing) for ``--soak-s`` while each daemon's RSS (and the remote's stage process's) is
+sampled every 10 s; growth and slope after the first minute and the RSS at each minute are
+reported (target ≤ 5 MB per daemon). Run it once, niced:
+``nice -n 10 teleop-bench faults --only soak --soak-s 600``.
+
+Each session's files, with every child's stdout and stderr, are kept under ``--out-dir``
+(``emulator/``, ``router-<d>s/``, ``soak/``).
 """
 
 from __future__ import annotations
@@ -47,6 +65,7 @@ import json
 import math
 import os
 import random
+import shutil
 import signal
 import struct
 import threading
@@ -61,7 +80,7 @@ import typer
 
 from bench.live import LiveOptions, LiveSession, read_ink_csv, stop_child
 from bench.results import make_result, print_metrics, write_json
-from shared.config import ZenohConfig
+from shared.config import ZenohConfig, read_security_file, validate
 from shared.keys import Keys
 from shared.testing import LOOPBACK, ChildProcess, free_tcp_port
 from shared.transport import DataClass, Received
@@ -89,12 +108,20 @@ MS = 1_000_000
 CUTS_S: tuple[float, ...] = (0.1, 1.0, 10.0, 60.0)
 QUICK_CUTS_S: tuple[float, ...] = (0.1, 1.0, 10.0)
 SETTLE_S = 3.0  # after a fault: both back and steady before the next one
+STILL_WAIT_S = 30.0  # at the start: the robot reaches the held point within this
+STILL_SPREAD_M = 0.0002  # ... and then stays this close to its mean position
 RESUME_WAIT_S = 20.0  # a recovery slower than this is reported as not resumed
 SOAK_WARMUP_S = 60.0  # RSS growth of the soak counted after this (imports, caches, buffers)
 SESSION = "faults"
 PLAUSIBLE_SEND_NS = 30 * NS  # a sample whose send time is further off is not the daemons'
 INK_POINT_BYTES = 40  # t, x, y, force (float64) and seq (int64) per recorded ink point
 BASELINE_S = 10.0  # the remote's missed deadlines are counted this long before a fuzz
+# the fuzz groups: outside the operator's identity (must never move the robot) and inside it
+# (its real tag: only authentication refuses them, docs/security.md; the robot must stay
+# inside the workspace and the command's speed limit)
+FOREIGN_KINDS: tuple[str, ...] = ("random", "spoofed")
+OWN_KINDS: tuple[str, ...] = ("mutated", "replayed", "implausible")
+SPEED_MIN_DT_NS = 20 * MS  # the end effector's speed from positions at least this far apart
 
 
 def rss_mb(pid: int) -> float | None:
@@ -107,6 +134,23 @@ def rss_mb(pid: int) -> float | None:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024.0
     return None
+
+
+def child_pids(pid: int) -> list[int]:
+    """Every descendant of ``pid`` (``/proc/PID/task/*/children``), depth first."""
+    out: list[int] = []
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return out
+    for task in tasks:
+        try:
+            kids = [int(k) for k in (task / "children").read_text().split()]
+        except (OSError, ValueError):
+            continue
+        for k in kids:
+            out += [k, *child_pids(k)]
+    return out
 
 
 def write_still_csv(path: Path, duration_s: float) -> Path:
@@ -141,7 +185,13 @@ class Probe:
 
     CAPTURE = 64
 
-    def __init__(self, keys: Keys, connect: Sequence[str]) -> None:
+    def __init__(
+        self,
+        keys: Keys,
+        connect: Sequence[str],
+        zenoh: ZenohConfig | None = None,
+        key_expr: str | None = None,
+    ) -> None:
         from shared.zenoh_transport import ZenohTransport
 
         self.keys = keys
@@ -151,11 +201,14 @@ class Probe:
         self.rem: list[tuple[int, bool, float, float, float]] = []
         # (arrival ns, values) of the remote's Status messages (loop_missed is cumulative)
         self.rem_status: list[tuple[int, dict[str, float]]] = []
+        self.reopens = 0  # new sessions the harness opened (router restarts, lost sessions)
         self.captured: dict[str, collections.deque[bytes]] = collections.defaultdict(
             lambda: collections.deque(maxlen=self.CAPTURE)
         )
-        self.transport = ZenohTransport(ZenohConfig(mode="peer", connect=tuple(connect)))
-        self._sub = self.transport.subscribe(keys.everything, self._on)
+        zcfg = zenoh or ZenohConfig(mode="peer", connect=tuple(connect))
+        self.key_expr = key_expr or keys.everything
+        self.transport = ZenohTransport(zcfg)
+        self._sub = self.transport.subscribe(self.key_expr, self._on)
 
     def _on(self, msg: Received) -> None:
         k = self.keys
@@ -199,6 +252,19 @@ class Probe:
         with self._lock:
             self.op = [s for s in self.op if s[0] >= keep_after_ns]
             self.rem = [s for s in self.rem if s[0] >= keep_after_ns]
+
+    def reopen(self, zenoh: ZenohConfig) -> None:
+        """A new session (its router was restarted), keeping what was seen so far."""
+        from shared.zenoh_transport import ZenohTransport
+
+        with contextlib.suppress(Exception):
+            self.transport.close()
+        self.transport = ZenohTransport(zenoh)
+        self._sub = self.transport.subscribe(self.key_expr, self._on)
+
+    def last_remote_ns(self) -> int | None:
+        with self._lock:
+            return self.rem[-1][0] if self.rem else None
 
     def close(self) -> None:
         self.transport.close()
@@ -245,6 +311,64 @@ def displacement_mm(
     return round(max(0.0, during - before) * 1000.0, 3)
 
 
+def displacement_from_before_mm(
+    rem: Sequence[tuple[int, bool, float, float, float]],
+    start_ns: int,
+    end_ns: int,
+    before_ns: int = NS // 2,
+) -> float | None:
+    """How far the end effector was during [start, end] from where it was before ``start``
+    (its mean position over ``before_ns``), beyond its spread around that mean then: for a
+    fault during which the watching peer sees nothing (the router restart), so that the
+    first sample seen after it is no reference. None without samples on either side."""
+    ref = np.array([r[2:] for r in rem if start_ns - before_ns <= r[0] < start_ns], dtype=float)
+    pts = np.array([r[2:] for r in rem if start_ns <= r[0] <= end_ns], dtype=float)
+    if len(ref) == 0 or len(pts) == 0:
+        return None
+    centre = ref.mean(axis=0)
+    noise = float(np.max(np.linalg.norm(ref - centre, axis=1)))
+    during = float(np.max(np.linalg.norm(pts - centre, axis=1)))
+    return round(max(0.0, during - noise) * 1000.0, 3)
+
+
+def ee_speed_max_m_s(
+    rem: Sequence[tuple[int, bool, float, float, float]],
+    start_ns: int,
+    end_ns: int,
+    min_dt_ns: int = SPEED_MIN_DT_NS,
+) -> float | None:
+    """The end effector's fastest speed in [start, end]: from each sample to the first one at
+    least ``min_dt_ns`` later (position noise over 1 ms steps would read as speed)."""
+    win = [r for r in rem if start_ns <= r[0] <= end_ns]
+    if len(win) < 2:
+        return None
+    t = np.array([r[0] for r in win], dtype=np.int64)
+    p = np.array([r[2:] for r in win], dtype=float)
+    j = np.searchsorted(t, t + min_dt_ns)
+    i = np.nonzero(j < len(t))[0]
+    if len(i) == 0:
+        return None
+    j = j[i]
+    v = np.linalg.norm(p[j] - p[i], axis=1) / ((t[j] - t[i]) / NS)
+    return round(float(v.max()), 4)
+
+
+def outside_workspace(
+    rem: Sequence[tuple[int, bool, float, float, float]],
+    start_ns: int,
+    end_ns: int,
+    lo: Sequence[float],
+    hi: Sequence[float],
+) -> int:
+    """Samples in [start, end] whose end effector lies outside the box [lo, hi]."""
+    return sum(
+        1
+        for r in rem
+        if start_ns <= r[0] <= end_ns
+        and not all(a <= x <= b for a, x, b in zip(lo, r[2:], hi, strict=True))
+    )
+
+
 def disagreement_ms(
     op: Sequence[tuple[int, bool]],
     rem: Sequence[tuple[int, bool, float, float, float]],
@@ -289,7 +413,9 @@ class FuzzStats:
 class Fuzzer:
     """A third Zenoh peer (its own session) publishing garbage on every key of a session."""
 
-    KINDS = ("random", "mutated", "replayed", "spoofed")
+    KINDS = ("random", "mutated", "replayed", "spoofed", "implausible")
+    FRESH_S = 0.2  # implausible operator samples are remade this often ...
+    FRESH_N = 200  # ... this many at a time (~40 µs each)
 
     def __init__(
         self,
@@ -352,19 +478,28 @@ class Fuzzer:
         return self.rng.choice(seen) if seen else self._random()
 
     def _spoofed(self, key: str) -> bytes:
+        """Well-formed messages under a foreign identity; one in three claims the other
+        role on this key (a remote sample on the operator's kinematic key, an operator's
+        SessionStart on the remote's control key, ...)."""
         rng, k = self.rng, self.keys
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         pos = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(0.0, 0.5))
         q = (0.0, 0.0, 0.0, 1.0)
         tag = rng.randrange(1 << 16)
         now = time.monotonic_ns() + rng.choice((0, 0, 10**15, -(10**12)))
-        if key in (k.operator_kinematics, k.device_state):
+        cross = rng.random() < 1 / 3
+        operator_key = key in (k.operator_kinematics, k.device_state)
+        if operator_key != cross and key in (
+            k.operator_kinematics,
+            k.device_state,
+            k.remote_kinematics,
+        ):
             return encode_operator(
                 OperatorSample(
                     tag, self._seq, now, pos, q, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1, True
                 )
             )
-        if key == k.remote_kinematics:
+        if key in (k.operator_kinematics, k.device_state, k.remote_kinematics):
             return encode_remote(
                 RemoteSample(
                     tag,
@@ -379,7 +514,7 @@ class Fuzzer:
                 )
             )
         if key in (k.operator_control, k.remote_control):
-            role = "operator" if key == k.operator_control else "remote"
+            role = "operator" if (key == k.operator_control) != cross else "remote"
             choice = rng.randrange(3)
             if choice == 0:
                 return encode_message(SessionStart(SESSION, role, rng.randrange(1 << 62)))
@@ -388,15 +523,70 @@ class Fuzzer:
             return encode_message(Heartbeat(role, self._seq, now, "running"))
         return encode_message(SnapshotRequest(None))
 
+    def _implausible(self, key: str) -> bytes:
+        """The operator's own identity (its tag, sequence numbers and send times just ahead
+        of its latest sample) carrying what physics rules out: a position outside the
+        workspace, a jump no hand makes in the time claimed, an absurd force or velocity,
+        twin objects far away. Off the operator's kinematic key: a mutated message."""
+        k = self.keys
+        seen = self.probe.captured.get(k.operator_kinematics)
+        if key != k.operator_kinematics or not seen:
+            return self._mutated(key)
+        try:
+            base = decode_operator(seen[-1])
+        except Exception:
+            return self._mutated(key)
+        rng = self.rng
+        ahead = rng.randrange(1, 2000)
+        p = base.ee_position_m
+        variant = rng.randrange(5)
+        pos, vel, force, objs = p, base.ee_velocity_m_s, base.predicted_force_n, base.objects
+        if variant == 0:  # outside the workspace box
+            far = [
+                rng.choice((-1.0, 1.0)) * rng.uniform(2.0, 40.0) for _ in range(3)
+            ]  # the wire takes ±41.9 m
+            pos = (far[0], far[1], far[2])
+        elif variant == 1:  # inside it, but 0.2-1 m away from a millisecond ago
+            d = rng.uniform(0.2, 1.0)
+            pos = (p[0] + rng.choice((-d, d)), p[1], p[2])
+        elif variant == 2:  # an absurd force
+            force = (rng.uniform(-1e6, 1e6), rng.uniform(-1e6, 1e6), 1e6)
+        elif variant == 3:  # an absurd velocity, a few cm off
+            pos = (p[0] + 0.03, p[1] - 0.03, p[2])
+            vel = (1e3, -1e3, 1e3)
+        else:  # the twin's objects far away
+            objs = tuple(
+                ObjectState(o.object_id, o.version, (5.0, -5.0, 3.0), o.orientation_xyzw)
+                for o in base.objects
+            )
+        return encode_operator(
+            OperatorSample(
+                base.session_tag,
+                (base.seq + ahead) % 0xFFFFFFFF,  # 0xFFFFFFFF is no sequence number
+                base.send_ns + ahead * MS,
+                pos,
+                base.ee_orientation_xyzw,
+                vel,
+                force,
+                base.buttons,
+                True,
+                objs,
+            )
+        )
+
     def message(self) -> tuple[str, bytes, str]:
         key = self.rng.choice(self.pub_keys)
         kind = self.rng.choice(self.kinds)
+        if kind == "implausible" and self.rng.random() < 0.5:
+            key = self.keys.operator_kinematics  # where physics is the only gate left
         if kind == "random":
             data = self._random()
         elif kind == "mutated":
             data = self._mutated(key)
         elif kind == "replayed":
             data = self._replayed(key)
+        elif kind == "implausible":
+            data = self._implausible(key)
         else:
             try:
                 data = self._spoofed(key)
@@ -419,7 +609,10 @@ class Fuzzer:
     ) -> FuzzStats:
         """Publish ``count`` messages at about ``rate_per_s`` (in 5 ms batches), drawn at
         random from a pool made in advance, each with a 1 in 4 chance of one more flipped
-        byte; a few snapshot queries with garbage payloads ride along (1 in 1000)."""
+        byte; a few snapshot queries with garbage payloads ride along (1 in 1000). An
+        implausible operator sample is drawn instead from a small set remade every
+        ``FRESH_S`` from the operator's latest sample (made in advance, its sequence
+        numbers would soon be behind the operator's and be refused as old)."""
         pool = self.pool(min(pool_size, count))
         rng = self.rng
         t0 = time.monotonic()
@@ -427,10 +620,18 @@ class Fuzzer:
         per_batch = max(1, round(rate_per_s * batch_s))
         st = self.stats
         next_t = t0
+        op_key = self.keys.operator_kinematics
+        fresh: list[bytes] = []
+        fresh_t = -math.inf
         while st.sent < count and not (stop is not None and stop.is_set()):
             for _ in range(min(per_batch, count - st.sent)):
                 key, data, kind = pool[rng.randrange(len(pool))]
-                if data and rng.random() < 0.25:
+                if kind == "implausible" and key == op_key:
+                    if time.monotonic() - fresh_t > self.FRESH_S:
+                        fresh = [self._implausible(op_key) for _ in range(self.FRESH_N)]
+                        fresh_t = time.monotonic()
+                    data = fresh[rng.randrange(len(fresh))]
+                elif data and rng.random() < 0.25:
                     i = rng.randrange(len(data))
                     data = data[:i] + bytes((rng.randrange(256),)) + data[i + 1 :]
                 try:
@@ -458,6 +659,71 @@ class Fuzzer:
         self.transport.close()
 
 
+# ---------------------------------------------------------------------------- the router
+
+
+class RouterSession(LiveSession):
+    """The live session through ``teleop-router`` with TLS, mutual authentication and the
+    access control (``LiveOptions(tls=True, direct=True)``): both daemons are clients of the
+    router, as deployed (docs/security.md), and no emulator sits in between (the router's
+    death is the fault). A ``viewer`` certificate is made beside the roles' for the watching
+    peer, itself a client of the router: a zenoh client accepts no connection, so nothing can
+    watch a daemon but through its router, and while the router is down nobody sees the
+    daemons. The remote's hold time then comes from its own record (``watchdog.last_hold_ns``
+    in its stats JSON), which :meth:`stop` keeps by stopping the remote first."""
+
+    def make_certificates(self) -> None:
+        from shared.certs import make_deployment, parse_roles
+
+        certs = self.files["certs"]
+        if certs.exists():
+            shutil.rmtree(certs)
+        make_deployment(certs, parse_roles("operator,remote,router,viewer"), days=1)
+
+    def viewer_config(self) -> ZenohConfig:
+        """The watching peer's settings: a viewer client of the router (subscribe only)."""
+        return validate(
+            ZenohConfig,
+            {
+                "mode": "client",
+                "connect": (f"tls/{LOOPBACK}:{self.router_tls}",),
+                "security": read_security_file(self.security_file("viewer")),
+            },
+        )
+
+    def restart_router(self) -> int:
+        """Start a new router on the same port (after :meth:`kill_router`); the CLOCK_MONOTONIC
+        time it was listening (its ready file's mtime, not when the niced harness saw it)."""
+        self.files["router_ready"].unlink(missing_ok=True)
+        self.start_router()
+        return _mtime_monotonic_ns(self.files["router_ready"])
+
+    def kill_router(self) -> int:
+        """SIGKILL the router; the CLOCK_MONOTONIC time just before the signal (so times from
+        it are never short for the harness being descheduled after the kill)."""
+        assert self.router is not None
+        t = time.monotonic_ns()
+        self.router.proc.kill()
+        self.router.proc.wait()
+        self.router.stop()
+        return t
+
+    def stop(self) -> None:
+        """The remote first (SIGINT, waited for): its stats then record the fault's hold, not
+        the one the operator's shutdown would cause; then the rest."""
+        if self.remote is not None and self.remote.proc.poll() is None:
+            self.remote.proc.send_signal(signal.SIGINT)
+            self._interrupted.add(self.remote.proc.pid)
+            stop_child(self.remote, interrupted=True)
+        super().stop()
+
+
+def _mtime_monotonic_ns(path: Path) -> int:
+    """A file's modification time on CLOCK_MONOTONIC (mtime is CLOCK_REALTIME)."""
+    offset = time.time_ns() - time.monotonic_ns()
+    return path.stat().st_mtime_ns - offset
+
+
 # ---------------------------------------------------------------------------- the campaign
 
 
@@ -469,6 +735,7 @@ class Campaign:
     seed: int = 1
     duration_s: float = 3600.0
     drawing: bool = False  # the operator draws squares instead of holding still (the soak)
+    router: bool = False  # through teleop-router (TLS, both daemons its clients), no emulator
     session: LiveSession = field(init=False)
     probe: Probe = field(init=False)
     operator_listen: int = field(init=False)
@@ -486,6 +753,19 @@ class Campaign:
         # the still operator's point is in the board's frame: a sliding, tilting board (the
         # shipped scene) would carry the robot along with it, so the board stands still
         still_board = BoardMotion(amplitude_m=0.0, speed_m_s=0.0, tilt_deg=0.0)
+        self._router_faults: list[tuple[dict[str, Any], int, int]] = []
+        if self.router:
+            opts = LiveOptions(
+                session=SESSION,
+                seed=self.seed,
+                duration_s=self.duration_s,
+                board=None if self.drawing else still_board,
+                csv_path=str(csv),
+                tls=True,
+                direct=True,
+            )
+            self.session = RouterSession(opts, self.out_dir)
+            return
         opts = LiveOptions(
             session=SESSION,
             seed=self.seed,
@@ -500,8 +780,35 @@ class Campaign:
 
     def start(self) -> None:
         self.session.start()
-        self.probe = Probe(Keys(SESSION), self.endpoints())
+        if isinstance(self.session, RouterSession):
+            # the kinematics only: through the TLS router the niced harness, given a tenth of
+            # a core beside the real-time daemons and router, fell behind with every key
+            keys = Keys(SESSION)
+            kin = f"{keys.prefix}/kin/*"
+            self.probe = Probe(keys, (), zenoh=self.session.viewer_config(), key_expr=kin)
+        else:
+            self.probe = Probe(Keys(SESSION), self.endpoints())
         self._wait_steady(RESUME_WAIT_S * 3)
+        if not self.drawing:
+            self._wait_still(STILL_WAIT_S)
+
+    def _wait_still(self, timeout_s: float, window_s: float = 1.0) -> bool:
+        """Until the robot has reached the held point: its end effector within
+        ``STILL_SPREAD_M`` for ``window_s`` (from home it moves there at the command's speed
+        limit, and a fault case must not start while it still does)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            _, rem = self.probe.samples()
+            since = time.monotonic_ns() - int(window_s * NS)
+            pts = np.array([r[2:] for r in rem if r[0] >= since], dtype=float)
+            full = len(pts) > 100 and rem[0][0] < since
+            if (
+                full
+                and float(np.max(np.linalg.norm(pts - pts.mean(axis=0), axis=1))) < STILL_SPREAD_M
+            ):
+                return True
+            time.sleep(0.1)
+        return False
 
     def endpoints(self) -> list[str]:
         return [
@@ -512,7 +819,35 @@ class Campaign:
     def stop(self) -> None:
         with contextlib.suppress(Exception):
             self.probe.close()
-        self.session.stop()
+        try:
+            self.session.stop()
+        finally:
+            self.save_logs()
+
+    def save_logs(self) -> None:
+        """Each child's stderr and stdout into ``<out>/<name>.stderr.log`` / ``.stdout.log``
+        (why one died, if one did; the router's link changes)."""
+        s = self.session
+        for name, child in (
+            ("remote", s.remote),
+            ("operator", s.operator),
+            ("proxy", s.proxy),
+            ("router", s.router),
+        ):
+            if child is not None:
+                (self.out_dir / f"{name}.stderr.log").write_text(
+                    "\n".join(child.stderr_lines) + "\n"
+                )
+                (self.out_dir / f"{name}.stdout.log").write_text("\n".join(child.lines) + "\n")
+
+    def died(self) -> dict[str, str]:
+        """The last stderr lines of each daemon that is no longer running."""
+        s = self.session
+        out = {}
+        for name, child in (("remote", s.remote), ("operator", s.operator)):
+            if child is not None and child.proc.poll() is not None:
+                out[name] = f"exit {child.proc.returncode}: " + " | ".join(child.stderr_lines[-8:])
+        return out
 
     def pids(self) -> dict[str, int | None]:
         s = self.session
@@ -524,7 +859,17 @@ class Campaign:
         }
 
     def rss(self) -> dict[str, float | None]:
-        return {k: (rss_mb(p) if p else None) for k, p in self.pids().items()}
+        """Each daemon's RSS in MB, and the remote's stage process (its child: the command
+        pipeline and the simulated robot) as ``stage``."""
+        out = {k: (rss_mb(p) if p else None) for k, p in self.pids().items()}
+        remote = self.pids()["remote"]
+        kids = child_pids(remote) if remote else []
+        stage = [v for v in (rss_mb(k) for k in kids) if v is not None]
+        out["stage"] = sum(stage) if stage else None
+        router = self.session.router
+        if router is not None:
+            out["router"] = rss_mb(router.proc.pid) if router.proc.poll() is None else None
+        return out
 
     def alive(self) -> bool:
         return all(self.pids().values())
@@ -570,6 +915,7 @@ class Campaign:
         return {
             "case": case,
             "survived": self.alive(),
+            **({"died": died} if (died := self.died()) else {}),
             "displacement_mm": displacement_mm(rem, t_fault_ns, end),
             "remote_hold_ms": _ms(hold, t_fault_ns),
             "operator_alarm_ms": _ms(alarm, t_fault_ns),
@@ -667,6 +1013,117 @@ class Campaign:
         self._settle()
         return row
 
+    def router_restart(self, down_s: float) -> dict[str, Any]:
+        """SIGKILL the router, ``down_s`` later a new one on its port (a :class:`Campaign`
+        with ``router=True``). Resume: from the new router listening to the remote's first
+        sample no longer holding and the operator's first engaged one; the watching peer
+        reconnects at once, and ``*_first_seen_ms`` say when it saw each daemon again (a
+        resume equal to it is an upper bound: the daemon may have resumed unseen)."""
+        s = self.session
+        if not isinstance(s, RouterSession):
+            raise TypeError("router_restart needs a Campaign with router=True")
+        self._fresh_probe(s)
+        rss0 = self.rss()
+        t0 = s.kill_router()
+        time.sleep(down_s)
+        t_back = s.restart_router()
+        self.probe.reopen(s.viewer_config())
+        t_probe = time.monotonic_ns()
+        self._wait_steady(RESUME_WAIT_S)
+        end = time.monotonic_ns()
+        op, rem = self.probe.samples()
+        r_res = _first(rem, t_back, lambda r: not r[1])
+        o_res = _first(op, t_back, lambda r: r[1])
+        rss1 = self.rss()
+        row: dict[str, Any] = {
+            "case": f"router restart ({down_s:g} s down)",
+            "survived": self.alive(),
+            **({"died": died} if (died := self.died()) else {}),
+            "displacement_mm": displacement_from_before_mm(rem, t0, end),
+            "remote_hold_ms": None,  # the remote's own record, read once it stopped
+            "operator_alarm_ms": None,  # unseen: the operator's only way out is the router
+            "remote_resume_ms": _ms(r_res, t_back),
+            "operator_resume_ms": _ms(o_res, t_back),
+            "disagree_max_ms": disagreement_ms(op, rem, max(t_back, t_probe), end),
+            "remote_rss_before_mb": _round(rss0.get("remote")),
+            "remote_rss_after_mb": _round(rss1.get("remote")),
+            "operator_rss_before_mb": _round(rss0.get("operator")),
+            "operator_rss_after_mb": _round(rss1.get("operator")),
+            "router_rss_before_mb": _round(rss0.get("router")),
+            "router_rss_after_mb": _round(rss1.get("router")),
+            "fault_s": round((t_back - t0) / NS, 3),
+            "router_down_s": down_s,
+            "probe_connected_ms": _ms(t_probe, t_back),
+            "probe_reopens": self.probe.reopens,
+            "remote_first_seen_ms": _ms(_first(rem, t_back, lambda r: True), t_back),
+            "operator_first_seen_ms": _ms(_first(op, t_back, lambda r: True), t_back),
+        }
+        self._router_faults.append((row, t0, t_back))
+        return row
+
+    def _fresh_probe(self, s: RouterSession, timeout_s: float = 20.0) -> None:
+        """The watching peer sees the remote now (its reference before the fault): if it
+        has seen nothing for a second (its session closed under load), a new one."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            last = self.probe.last_remote_ns()
+            if last is not None and time.monotonic_ns() - last < NS:
+                time.sleep(0.6)  # half a second of reference at least
+                return
+            self.probe.reopen(s.viewer_config())
+            self.probe.reopens += 1
+            time.sleep(1.0)
+
+    def finish_router_rows(self) -> None:
+        """After :meth:`stop`: each router restart's times from the daemons' own records
+        (CLOCK_MONOTONIC, the clock of the kill and of the new router's ready file), which
+        unlike the watching peer see the outage itself:
+
+        * ``remote_hold_ms``: the remote's last watchdog hold (its stats), if inside the
+          outage; ``remote_link_back_ms``: the first operator sample it received after the
+          outage, from the new router listening (its arrival log; negative: before the new
+          router wrote its ready file); ``remote_resume_ms``: the first one it released to the robot not held (its
+          loop-B release log: the robot follows again);
+        * ``operator_resume_ms``: the first remote sample the operator received after the
+          outage (its arrival log; its ALARM ends in that tick);
+        * ``*_gap_ms``: each daemon's silence: last arrival before the kill to the first
+          after it; ``*_outage_ms``: from the kill to the remote following again / the
+          operator's first remote sample (the new router listens some time before it writes
+          its ready file, so the resume after it can be negative; the outage bounds it).
+
+        The watching peer's figures stay beside them as ``*_seen_ms``."""
+        if not self._router_faults:
+            return
+        rem = _read_json_or_none(self.session.files["remote_stats"]) or {}
+        ops = _read_json_or_none(self.session.files["operator_stats"]) or {}
+        wd = rem.get("watchdog") or {}
+        last = wd.get("last_hold_ns")
+        rem_arr = _arrival_ns(rem)
+        op_arr = _arrival_ns(ops)
+        released = np.asarray(rem.get("loop_b_released") or [], dtype=np.int64).reshape(-1, 5)
+        for row, t0, t_back in self._router_faults:
+            inside = isinstance(last, int) and t0 <= last <= t_back + RESUME_WAIT_S * NS
+            row["remote_hold_ms"] = _ms(last, t0) if inside else None
+            row["remote_watchdog_trips"] = wd.get("trips")
+            row["operator_alarms"] = (ops.get("counters") or {}).get("alarms")
+            row["remote_resume_seen_ms"] = row.get("remote_resume_ms")
+            row["operator_resume_seen_ms"] = row.get("operator_resume_ms")
+            r_last, r_back = _outage(rem_arr, t0)
+            o_last, o_back = _outage(op_arr, t0)
+            row["remote_last_before_ms"] = _ms(r_last, t0)
+            row["remote_link_back_ms"] = _ms(r_back, t_back)
+            follow = released[(released[:, 3] >= (r_back or t_back)) & (released[:, 4] == 0), 3]
+            row["remote_resume_ms"] = _ms(int(follow.min()), t_back) if len(follow) else None
+            row["operator_last_before_ms"] = _ms(o_last, t0)
+            row["operator_resume_ms"] = _ms(o_back, t_back)
+            # the whole outage, from the kill: an upper bound of the resume after the new
+            # router listened, whenever that was (its ready file comes later than that)
+            row["remote_outage_ms"] = _ms(int(follow.min()), t0) if len(follow) else None
+            row["operator_outage_ms"] = _ms(o_back, t0)
+            row["remote_gap_ms"] = None if None in (r_last, r_back) else _ms(r_back, r_last or 0)
+            row["operator_gap_ms"] = None if None in (o_last, o_back) else _ms(o_back, o_last or 0)
+            row["resume_times_from"] = "daemons' records"
+
     def fuzz(
         self, count: int, rate_per_s: float, kinds: Sequence[str] = Fuzzer.KINDS
     ) -> dict[str, Any]:
@@ -707,6 +1164,20 @@ class Campaign:
         )
         # the remote's own hold time during the fuzz (a tripped watchdog is finding 8)
         row["remote_hold_ms"] = _ms(_first(during, t0, lambda r: r[1]), t0)
+        # where the robot went and how fast, against the remote's bounds (its defaults,
+        # which the live session keeps): the command's rate limit, the plausibility box
+        from remote_daemon.config import RemoteConfig
+
+        box = RemoteConfig.model_fields["plausibility"].default
+        end = time.monotonic_ns()
+        row.update(
+            ee_speed_max_m_s=ee_speed_max_m_s(rem, t0, end),
+            ee_speed_max_100ms_m_s=ee_speed_max_m_s(rem, t0, end, 100 * MS),
+            ee_speed_limit_m_s=RemoteConfig.model_fields["max_speed_m_s"].default,
+            ee_outside_workspace=outside_workspace(
+                rem, t0, end, box.workspace_min_m, box.workspace_max_m
+            ),
+        )
         self._settle()
         return row
 
@@ -718,30 +1189,32 @@ class Campaign:
         return n / window_s
 
     def soak(self, duration_s: float, every_s: float = 10.0) -> dict[str, Any]:
+        """The session undisturbed for ``duration_s``, each daemon's RSS every ``every_s``;
+        growth and least-squares slope from the end of the warm-up (the first minute) on,
+        and the RSS at each whole minute."""
         t0 = time.monotonic()
         series: list[tuple[float, dict[str, float | None]]] = []
         while time.monotonic() - t0 < duration_s and self.alive():
             series.append((time.monotonic() - t0, self.rss()))
-            time.sleep(every_s)
+            time.sleep(max(0.0, every_s - (time.monotonic() - t0) % every_s))
             self.probe.trim(time.monotonic_ns() - 30 * NS)
         series.append((time.monotonic() - t0, self.rss()))
+        warm = min(SOAK_WARMUP_S, duration_s / 2)
         row: dict[str, Any] = {"case": f"soak {duration_s:g} s", "survived": self.alive()}
-        for who in ("remote", "operator"):
-            pts = [(t, r[who]) for t, r in series if r[who] is not None]
-            after = [(t, v) for t, v in pts if t >= min(SOAK_WARMUP_S, duration_s / 2)]
-            row[f"{who}_rss_before_mb"] = _round(pts[0][1]) if pts else None
-            row[f"{who}_rss_after_mb"] = _round(pts[-1][1]) if pts else None
-            row[f"{who}_growth_mb"] = (
-                _round(after[-1][1] - after[0][1]) if len(after) >= 2 else None  # type: ignore[operator]
-            )
+        if died := self.died():
+            row["died"] = died
+        for who in ("remote", "operator", "stage"):
+            pts = [(t, float(v)) for t, r in series if (v := r.get(who)) is not None]
+            row.update(soak_growth(pts, warm, who))
         row["rss_series"] = [[round(t, 1), r] for t, r in series]
-        row["growth_window_s"] = round(series[-1][0] - min(SOAK_WARMUP_S, duration_s / 2), 1)
+        row["growth_window_s"] = round(series[-1][0] - warm, 1)
         return row
 
     def ink_growth_mb(self, row: dict[str, Any]) -> None:
-        """After :meth:`stop`: what the ink records (the remote's real ink, the operator's
-        virtual ink: 40 B per point, recorded at 1 kHz while the pen touches the board, kept
-        for the session's CSV) took during the growth window, and the growth net of it."""
+        """After :meth:`stop`: how much ink each daemon recorded during the growth window
+        (the remote's real ink, the operator's virtual ink: 40 B per point at 1 kHz while the
+        pen touches the board), whether its record keeps it in memory (a
+        :class:`shared.ink.InkStore` spills it to disk), and the growth net of what it kept."""
         window_s = float(row.get("growth_window_s") or 0.0)
         files = {"remote": "remote_ink", "operator": "virtual_ink"}
         for who, name in files.items():
@@ -749,12 +1222,55 @@ class Campaign:
             t = _ink_times(self.session.files[name])
             n = int(np.sum(t >= t.max() - window_s)) if t.size else 0
             ink_mb = n * INK_POINT_BYTES / 2**20
+            in_memory = not ink_is_spilled(who)
             row[f"{who}_ink_points"] = len(xy)
             row[f"{who}_ink_mb"] = _round(ink_mb, 2)
+            row[f"{who}_ink_in_memory"] = in_memory
             growth = row.get(f"{who}_growth_mb")
+            kept = ink_mb if in_memory else 0.0
             row[f"{who}_growth_net_of_ink_mb"] = (
-                None if growth is None else _round(float(growth) - ink_mb, 2)
+                None if growth is None else _round(float(growth) - kept, 2)
             )
+
+
+def ink_is_spilled(who: str) -> bool:
+    """Whether the daemon's ink record (the class its core makes) is a memory-bounded
+    :class:`shared.ink.InkStore`."""
+    from shared.ink import InkStore
+
+    if who == "remote":
+        from remote_daemon.ink import InkRecorder
+
+        return issubclass(InkRecorder, InkStore)
+    from operator_daemon.ink import VirtualInk
+
+    return issubclass(VirtualInk, InkStore)
+
+
+def soak_growth(
+    pts: Sequence[tuple[float, float]], warmup_s: float, who: str
+) -> dict[str, float | list[float | None] | None]:
+    """RSS figures of one daemon from ``(t_s, rss_mb)`` samples: first and last, growth
+    and slope (MB/min, least squares) after ``warmup_s``, and the RSS at each whole minute
+    (the sample nearest to it, None where there is none within 15 s)."""
+    after = [(t, v) for t, v in pts if t >= warmup_s]
+    slope = None
+    if len(after) >= 2:
+        ts = np.array([t for t, _ in after]) / 60.0
+        vs = np.array([v for _, v in after])
+        slope = float(np.polyfit(ts, vs, 1)[0]) if np.ptp(ts) > 0 else None
+    minutes: list[float | None] = []
+    if pts:
+        for m in range(int(pts[-1][0] // 60) + 1):
+            t_near, v_near = min(pts, key=lambda p: abs(p[0] - 60 * m))
+            minutes.append(_round(v_near) if abs(t_near - 60 * m) <= 15 else None)
+    return {
+        f"{who}_rss_before_mb": _round(pts[0][1]) if pts else None,
+        f"{who}_rss_after_mb": _round(pts[-1][1]) if pts else None,
+        f"{who}_growth_mb": _round(after[-1][1] - after[0][1]) if len(after) >= 2 else None,
+        f"{who}_slope_mb_per_min": _round(slope, 3),
+        f"{who}_rss_per_minute_mb": minutes,
+    }
 
 
 def _strip_flag(argv: list[str], flag: str) -> list[str]:
@@ -779,6 +1295,29 @@ def _ink_times(path: Path) -> np.ndarray:
         return np.array([float(r["t_s"]) for r in csv.DictReader(fh)], dtype=float)
 
 
+def _arrival_ns(stats: dict[str, Any]) -> np.ndarray:
+    """The arrival times of a daemon's ``arrivals`` log (its stats JSON), sorted."""
+    arr = (stats.get("arrivals") or {}).get("arrival_ns") or []
+    return np.sort(np.asarray(arr, dtype=np.int64))
+
+
+def _outage(times: np.ndarray, t_fault_ns: int) -> tuple[int | None, int | None]:
+    """The last arrival at (or within 1 ms after) the fault and the first one after it."""
+    before = times[times <= t_fault_ns + MS]
+    if len(before) == 0:
+        return None, None
+    after = times[times > before[-1]]
+    return int(before[-1]), (int(after[0]) if len(after) else None)
+
+
+def _read_json_or_none(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def _per_s(count: float | None, seconds: float) -> float | None:
     return None if count is None or seconds <= 0 else round(count / seconds, 2)
 
@@ -800,9 +1339,11 @@ def metrics_of(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
         return max(xs) if xs else float("nan")
 
     is_cut = lambda r: str(r["case"]).startswith("cut")  # noqa: E731
-    # samples with the operator's own tag (mutated, replayed) may move the robot within the
-    # workspace and speed bounds: only authentication (docs/security.md) refuses them
-    own = lambda r: "mutated" in str(r["case"]) or "replayed" in str(r["case"])  # noqa: E731
+    is_router = lambda r: str(r["case"]).startswith("router")  # noqa: E731
+    is_fuzz = lambda r: str(r["case"]).startswith("fuzz")  # noqa: E731
+    # samples with the operator's own tag (mutated, replayed, implausible) may move the
+    # robot within the workspace and speed bounds: only authentication refuses them
+    own = lambda r: is_fuzz(r) and any(k in str(r["case"]) for k in OWN_KINDS)  # noqa: E731
     m: dict[str, float] = {
         "cases": float(len(rows)),
         "crashes": float(sum(1 for r in rows if not r.get("survived"))),
@@ -812,18 +1353,48 @@ def metrics_of(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
         "cut_disagree_max_ms": worst(vals("disagree_max_ms", is_cut)),
         "cut_hold_max_ms": worst(vals("remote_hold_ms", is_cut)),
         "displacement_max_mm": worst(vals("displacement_mm", lambda r: not own(r))),
+        "foreign_fuzz_displacement_mm": worst(
+            vals("displacement_mm", lambda r: is_fuzz(r) and not own(r))
+        ),
         "own_identity_fuzz_displacement_mm": worst(vals("displacement_mm", own)),
+        "own_identity_ee_speed_max_m_s": worst(vals("ee_speed_max_m_s", own)),
+        "own_identity_ee_speed_max_100ms_m_s": worst(vals("ee_speed_max_100ms_m_s", own)),
+        "fuzz_command_speed_max_m_s": worst(vals("command_speed_max_m_s", is_fuzz)),
+        "ee_speed_limit_m_s": worst(vals("ee_speed_limit_m_s", is_fuzz)),
+        "fuzz_ee_outside_workspace": worst(vals("ee_outside_workspace", is_fuzz)),
         "fuzz_messages": float(sum(vals("fuzz_sent"))),
         "fuzz_missed_per_s_before": worst(vals("remote_missed_per_s_before")),
         "fuzz_missed_per_s_during": worst(vals("remote_missed_per_s_during")),
     }
+    if any(is_router(r) for r in rows):
+        resumes = [
+            r.get(k)
+            for r in rows
+            if is_router(r)
+            for k in ("remote_resume_ms", "operator_resume_ms")
+        ]
+        # a restart the daemons never resumed from counts as infinitely slow
+        m["router_resume_max_ms"] = max(
+            (math.inf if v is None else float(v) for v in resumes), default=math.nan
+        )
+        # the outage a restart at once costs (a router left dead longer costs that long)
+        outages = [
+            r.get(k)
+            for r in rows
+            if is_router(r) and not r.get("router_down_s")
+            for k in ("remote_outage_ms", "operator_outage_ms")
+        ]
+        m["router_at_once_outage_max_ms"] = max(
+            (math.inf if v is None else float(v) for v in outages), default=math.nan
+        )
+        m["router_hold_max_ms"] = worst(vals("remote_hold_ms", is_router))
+        m["router_displacement_max_mm"] = worst(vals("displacement_mm", is_router))
     for r in rows:
         if str(r["case"]).startswith("soak"):
-            m["soak_remote_growth_mb"] = float(r.get("remote_growth_mb") or "nan")
-            m["soak_operator_growth_mb"] = float(r.get("operator_growth_mb") or "nan")
-            for who in ("remote", "operator"):
-                net = r.get(f"{who}_growth_net_of_ink_mb")
-                m[f"soak_{who}_growth_net_of_ink_mb"] = float("nan" if net is None else net)
+            for who in ("remote", "operator", "stage"):
+                for key in ("growth_mb", "slope_mb_per_min", "growth_net_of_ink_mb"):
+                    v = r.get(f"{who}_{key}")
+                    m[f"soak_{who}_{key}"] = float("nan" if v is None else v)
     return m
 
 
@@ -847,9 +1418,10 @@ def markdown_lines(result: dict[str, Any]) -> list[str]:
     """The campaign as a Markdown table (one row per case) plus the fuzz and soak lines."""
     rows = result.get("rows") or []
     out = [
-        "Live, on loopback through the link emulator; the scripted operator holds still, so "
+        "Live, on loopback through the link emulator (the router restarts: through a TLS "
+        "teleop-router, no emulator); the scripted operator holds still, so "
         "any robot displacement is the fault's. Times in ms from the fault (hold, alarm) or "
-        "from the link's return / the restarted daemon's readiness (resume); "
+        "from the link's return / the restarted daemon's or router's readiness (resume); "
         "`disagree` is the longest stretch the operator (running/alarm) and the remote "
         "(following/holding) disagreed after it (`teleop-bench faults`).",
         "",
@@ -860,25 +1432,71 @@ def markdown_lines(result: dict[str, Any]) -> list[str]:
         cells = ["-" if r.get(c) is None else str(r.get(c)) for c in TABLE_COLUMNS]
         out.append("| " + " | ".join(cells) + " |")
     for r in rows:
-        if str(r["case"]).startswith("fuzz"):
+        case = str(r["case"])
+        if case.startswith("fuzz"):
+            own = any(k in case for k in OWN_KINDS)
             out += [
                 "",
-                f"Fuzz: {r.get('fuzz_sent')} messages at {r.get('fuzz_rate_per_s')}/s "
+                f"Fuzz ({'inside' if own else 'outside'} the operator's identity): "
+                f"{r.get('fuzz_sent')} messages at {r.get('fuzz_rate_per_s')}/s "
                 f"({r.get('fuzz_by_kind')}); the remote missed "
                 f"{r.get('remote_missed_per_s_before')} deadlines/s before, "
                 f"{r.get('remote_missed_per_s_during')}/s during; "
-                f"{r.get('remote_holds_during')} holds during.",
+                f"{r.get('remote_holds_during')} holds during "
+                f"({r.get('remote_holding_total_ms')} ms holding in all); the robot's "
+                f"end effector at most {r.get('ee_speed_max_m_s')} m/s over 20 ms, "
+                f"{r.get('ee_speed_max_100ms_m_s')} m/s over 100 ms, its fastest command "
+                f"all session {r.get('command_speed_max_m_s')} m/s (the command's limit "
+                f"{r.get('ee_speed_limit_m_s')} m/s); {r.get('ee_outside_workspace')} samples "
+                "outside the workspace.",
             ]
-        if str(r["case"]).startswith("soak"):
+        if case.startswith("router"):
             out += [
                 "",
-                f"Soak ({r['case']}, normal drawing): RSS growth after the first minute: "
-                f"remote {r.get('remote_growth_mb')} MB, operator "
-                f"{r.get('operator_growth_mb')} MB (target ≤ 5 MB each); of which the ink "
-                f"records kept for the CSVs: {r.get('remote_ink_mb')} / "
-                f"{r.get('operator_ink_mb')} MB; net of them "
+                f"Router restart ({r.get('router_down_s')} s down; {r.get('fault_s')} s from "
+                "the kill to the new router's ready file): both daemons are TLS clients of the "
+                "router. Hold, resume and outage come from the daemons' own records (the "
+                "remote's watchdog, both arrival logs, the remote's release log); the remote "
+                f"heard nothing for {r.get('remote_gap_ms')} ms, the operator for "
+                f"{r.get('operator_gap_ms')} ms; from the kill the robot followed again after "
+                f"{r.get('remote_outage_ms')} ms and the operator had the remote back after "
+                f"{r.get('operator_outage_ms')} ms (resume times from the ready file are "
+                "negative when the daemons were back before the router wrote it). The "
+                "watching peer, itself a router client, saw the remote again "
+                f"{r.get('remote_first_seen_ms')} ms after the ready file (it reconnected "
+                f"{r.get('probe_connected_ms')} ms after it); {r.get('remote_watchdog_trips')} "
+                f"watchdog trips and {r.get('operator_alarms')} operator alarms in the session "
+                "(one at its end: the remote is stopped first); router RSS "
+                f"{r.get('router_rss_before_mb')} → {r.get('router_rss_after_mb')} MB "
+                "(the new process).",
+            ]
+        if case.startswith("soak"):
+            out += [
+                "",
+                f"Soak ({case}, normal drawing): RSS growth after the first minute: "
+                f"remote {r.get('remote_growth_mb')} MB ({r.get('remote_slope_mb_per_min')} "
+                f"MB/min), operator {r.get('operator_growth_mb')} MB "
+                f"({r.get('operator_slope_mb_per_min')} MB/min) (target ≤ 5 MB each); the "
+                f"ink recorded meanwhile: {r.get('remote_ink_mb')} / "
+                f"{r.get('operator_ink_mb')} MB at 40 B per point; growth net of it "
                 f"{r.get('remote_growth_net_of_ink_mb')} / "
-                f"{r.get('operator_growth_net_of_ink_mb')} MB.",
+                f"{r.get('operator_growth_net_of_ink_mb')} MB. The remote's stage process "
+                f"(its child): {r.get('stage_growth_mb')} MB "
+                f"({r.get('stage_slope_mb_per_min')} MB/min).",
+                "",
+                "| minute | "
+                + " | ".join(str(m) for m in range(len(r.get("remote_rss_per_minute_mb") or [])))
+                + " |",
+                "|---|" + "---|" * len(r.get("remote_rss_per_minute_mb") or []),
+                *(
+                    f"| {who} RSS MB | "
+                    + " | ".join(
+                        "-" if v is None else str(v)
+                        for v in r.get(f"{who}_rss_per_minute_mb") or []
+                    )
+                    + " |"
+                    for who in ("remote", "operator", "stage")
+                ),
             ]
     return [*out, ""]
 
@@ -886,7 +1504,9 @@ def markdown_lines(result: dict[str, Any]) -> list[str]:
 # ---------------------------------------------------------------------------- CLI
 
 
-CASES = ("cuts", "kills", "fuzz", "second", "soak")
+STILL_CASES = ("cuts", "kills", "second", "fuzz")  # one held-still session through the emulator
+CASES = (*STILL_CASES, "router", "soak")
+ROUTER_DOWN_S: tuple[float, ...] = (0.0, 10.0)  # restarted at once / after 10 s
 
 
 def run_campaign(
@@ -899,12 +1519,62 @@ def run_campaign(
     fuzz_rate: float,
     soak_s: float,
     fuzz_kinds: str = "split",
+    router_down_s: Sequence[float] = ROUTER_DOWN_S,
     seed: int,
     log: Callable[[str], None] = print,
 ) -> list[dict[str, Any]]:
+    """The chosen cases, each kind in its own session: the held-still cases through the
+    emulator (one session), each router restart through a TLS router (one session each),
+    the soak while drawing (one session)."""
     rows: list[dict[str, Any]] = []
-    # the soak alone: normal drawing (finding 9 was measured while drawing)
-    camp = Campaign(out_dir, seed=seed, drawing=tuple(only) == ("soak",))
+    if any(c in only for c in STILL_CASES):
+        rows += _still_cases(
+            out_dir / "emulator", only, cuts_s, fuzz_messages, fuzz_rate, fuzz_kinds, seed, log
+        )
+    if "router" in only:
+        for d in router_down_s:
+            camp = Campaign(out_dir / f"router-{d:g}s", seed=seed, router=True)
+            camp.start()
+            try:
+                rows.append(camp.router_restart(d))
+            finally:
+                camp.stop()
+            camp.finish_router_rows()
+            log(f"faults: {rows[-1]}")
+    if "soak" in only and soak_s > 0:
+        # normal drawing (finding 9 was measured while drawing)
+        camp = Campaign(out_dir / "soak", seed=seed, drawing=True)
+        camp.start()
+        try:
+            row = camp.soak(soak_s)
+        finally:
+            camp.stop()
+        camp.ink_growth_mb(row)
+        rows.append(row)
+        log(f"faults: { {k: v for k, v in row.items() if k != 'rss_series'} }")
+    return rows
+
+
+def _still_cases(
+    out_dir: Path,
+    only: Sequence[str],
+    cuts_s: Sequence[float],
+    fuzz_messages: int,
+    fuzz_rate: float,
+    fuzz_kinds: str,
+    seed: int,
+    log: Callable[[str], None],
+) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = []
+    if fuzz_kinds == "split":
+        groups: list[tuple[str, ...]] = [FOREIGN_KINDS, OWN_KINDS]
+    else:
+        groups = [tuple(k.strip() for k in fuzz_kinds.split(",") if k.strip())]
+    for g in groups:
+        bad = set(g) - set(Fuzzer.KINDS)
+        if bad:
+            raise typer.BadParameter(f"--fuzz-kinds: unknown {sorted(bad)}")
+    camp = Campaign(out_dir, seed=seed)
     camp.start()
     try:
         if "cuts" in only:
@@ -919,25 +1589,18 @@ def run_campaign(
             rows.append(camp.second_operator())
             log(f"faults: {rows[-1]}")
         if "fuzz" in only:
-            if fuzz_kinds == "split":
-                groups: list[tuple[str, ...]] = [("random", "spoofed"), ("mutated", "replayed")]
-            else:
-                groups = [tuple(k.strip() for k in fuzz_kinds.split(",") if k.strip())]
             for g in groups:
-                bad = set(g) - set(Fuzzer.KINDS)
-                if bad:
-                    raise typer.BadParameter(f"--fuzz-kinds: unknown {sorted(bad)}")
-                n = fuzz_messages // len(groups)
-                rows.append(camp.fuzz(n, fuzz_rate, g))
+                rows.append(camp.fuzz(fuzz_messages // len(groups), fuzz_rate, g))
                 log(f"faults: {rows[-1]}")
-        if "soak" in only and soak_s > 0:
-            rows.append(camp.soak(soak_s))
     finally:
         camp.stop()
+    # the fastest command the remote (the one running at the end: the fuzz's) sent its robot
+    # all session: its largest step per controller tick (its stats), against the rate limit
+    stats = _read_json_or_none(camp.session.files["remote_stats"]) or {}
+    step, hz = stats.get("max_command_step_m"), stats.get("controller_hz")
     for r in rows:
-        if str(r["case"]).startswith("soak"):
-            camp.ink_growth_mb(r)
-            log(f"faults: { {k: v for k, v in r.items() if k != 'rss_series'} }")
+        if str(r["case"]).startswith("fuzz") and step is not None and hz:
+            r["command_speed_max_m_s"] = _round(float(step) * float(hz), 4)
     return rows
 
 
@@ -947,7 +1610,7 @@ def register(app: typer.Typer) -> None:
         quick: Annotated[bool, typer.Option(help="cuts up to 10 s, 10^5 fuzz messages")] = False,
         only: Annotated[
             str, typer.Option(help=f"comma-separated cases among {','.join(CASES)}")
-        ] = "cuts,kills,second,fuzz",
+        ] = "cuts,kills,second,fuzz,router",
         cuts: Annotated[
             str | None, typer.Option(help="cut durations in s (default 0.1,1,10,60)")
         ] = None,
@@ -958,14 +1621,23 @@ def register(app: typer.Typer) -> None:
         fuzz_kinds: Annotated[
             str,
             typer.Option(
-                help="comma-separated among random,mutated,replayed,spoofed; 'split' runs "
-                "outside the operator's identity (random,spoofed) and inside it "
-                "(mutated,replayed: the real tag, which only authentication can refuse) apart"
+                help="comma-separated among random,mutated,replayed,spoofed,implausible; "
+                "'split' runs outside the operator's identity (random,spoofed) and inside it "
+                "(mutated,replayed,implausible: the real tag, which only authentication can "
+                "refuse) apart"
             ),
         ] = "split",
         soak_s: Annotated[
             float, typer.Option(help="soak length with 'soak' in --only (600: finding 9)")
         ] = 600.0,
+        router_down: Annotated[
+            str,
+            typer.Option(
+                "--router-down-s",
+                help="'router': how long the router stays dead before its restart, in s, "
+                "each in a session of its own (0: restarted at once)",
+            ),
+        ] = ",".join(f"{d:g}" for d in ROUTER_DOWN_S),
         seed: Annotated[int, typer.Option(help="seed of the fuzzer and the session")] = 1,
         out_dir: Annotated[
             Path | None, typer.Option(help="the session's files (default: a temporary dir)")
@@ -973,8 +1645,9 @@ def register(app: typer.Typer) -> None:
         json_out: Annotated[Path | None, typer.Option("--json", help="result JSON")] = None,
         md_out: Annotated[Path | None, typer.Option("--md", help="result Markdown")] = None,
     ) -> None:
-        """Link cuts, daemon kills, a second operator and live fuzzing against running
-        daemons on loopback; per case survived, displacement, hold/resume times, RSS."""
+        """Link cuts, daemon kills, a second operator, live fuzzing and router restarts
+        against running daemons on loopback (and, with 'soak', a memory soak while
+        drawing); per case survived, displacement, hold/resume times, RSS."""
         import tempfile
 
         started = _dt.datetime.now(_dt.UTC)
@@ -988,6 +1661,7 @@ def register(app: typer.Typer) -> None:
             else (QUICK_CUTS_S if quick else CUTS_S)
         )
         n = fuzz_messages if fuzz_messages is not None else (100_000 if quick else 1_000_000)
+        router_down_s = tuple(float(x) for x in router_down.split(",") if x.strip())
         with contextlib.ExitStack() as stack:
             if out_dir is None:
                 out_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="faults-")))
@@ -1000,6 +1674,7 @@ def register(app: typer.Typer) -> None:
                 fuzz_rate=fuzz_rate,
                 fuzz_kinds=fuzz_kinds,
                 soak_s=soak_s,
+                router_down_s=router_down_s,
                 seed=seed,
             )
         result = make_result(
@@ -1012,6 +1687,7 @@ def register(app: typer.Typer) -> None:
                 "fuzz_rate_per_s": fuzz_rate,
                 "fuzz_kinds": fuzz_kinds,
                 "soak_s": soak_s if "soak" in chosen else 0.0,
+                "router_down_s": list(router_down_s) if "router" in chosen else [],
                 "seed": seed,
             },
             metrics=metrics_of(rows),

@@ -57,8 +57,9 @@ REPORT_SUITES: dict[str, list[str]] = {
     "rerun": [],
     "operator": [],
     "ticks": [],
-    # issue 12, build 7: link cuts, daemon kills, a second operator, 10^6 fuzz messages
-    "faults": [],
+    # issue 12, build 7: link cuts, daemon kills, a second operator, 10^6 fuzz messages,
+    # router restarts, and the 10-minute soak while drawing (finding 9)
+    "faults": ["--only", "cuts,kills,second,fuzz,router,soak", "--soak-s", "600"],
 }
 
 # suite -> the teleop-bench command that produces it (default: the suite's own name)
@@ -72,6 +73,43 @@ TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
         ("cut_hold_max_ms", "<=", 101.0, "hold ≤ watchdog timeout + 1 period after a cut"),
         ("cut_resume_max_ms", "<=", 1000.0, "both daemons back ≤ 1 s after each link cut"),
         ("cut_disagree_max_ms", "<=", 1000.0, "the daemons never disagree > 1 s after a cut"),
+        ("fuzz_messages", ">=", 1e6, "≥ 10⁶ fuzz messages across every key"),
+        (
+            "foreign_fuzz_displacement_mm",
+            "<=",
+            0.0,
+            "no data outside the operator's identity moved the robot",
+        ),
+        (
+            "fuzz_command_speed_max_m_s",
+            "<=",
+            0.2501,
+            "the remote never commanded its robot faster than its 0.25 m/s limit",
+        ),
+        (
+            "own_identity_ee_speed_max_m_s",
+            "<=",
+            0.275,
+            "under the operator's own tag the end effector ≤ 0.25 m/s + 10 % (over 20 ms)",
+        ),
+        (
+            "fuzz_ee_outside_workspace",
+            "<=",
+            0.0,
+            "the robot never left the workspace during the fuzz",
+        ),
+        (
+            "router_resume_max_ms",
+            "<=",
+            1000.0,
+            "both daemons back ≤ 1 s after the router is (its ready file)",
+        ),
+        (
+            "router_at_once_outage_max_ms",
+            "<=",
+            1000.0,
+            "router restarted at once: ≤ 1 s from the kill to following again",
+        ),
         ("soak_remote_growth_mb", "<=", 5.0, "remote RSS growth ≤ 5 MB over the soak"),
         ("soak_operator_growth_mb", "<=", 5.0, "operator RSS growth ≤ 5 MB over the soak"),
     ],

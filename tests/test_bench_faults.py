@@ -13,16 +13,27 @@ from bench.faults import (
     Fuzzer,
     FuzzStats,
     disagreement_ms,
+    displacement_from_before_mm,
     displacement_mm,
+    ee_speed_max_m_s,
     flagged_ms,
     markdown_lines,
     metrics_of,
+    outside_workspace,
     rss_mb,
+    soak_growth,
     write_still_csv,
 )
 from operator_daemon.patterns import CsvPath
 from shared.keys import Keys
-from shared.wire.kinematic import decode_operator
+from shared.plausibility import PlausibilityConfig, PlausibilityGate
+from shared.wire.kinematic import (
+    ObjectState,
+    OperatorSample,
+    decode_operator,
+    decode_remote,
+    encode_operator,
+)
 
 MS = 1_000_000
 
@@ -93,7 +104,7 @@ def test_metrics_and_markdown_of_rows() -> None:
     assert m["own_identity_fuzz_displacement_mm"] == 5.0
     assert m["fuzz_missed_per_s_during"] == 3.0
     text = "\n".join(markdown_lines({"rows": rows}))
-    assert "| cut 1 s | True |" in text and "Fuzz: 10 messages" in text
+    assert "| cut 1 s | True |" in text and "identity): 10 messages" in text
 
 
 def test_still_path_and_rss(tmp_path) -> None:  # type: ignore[no-untyped-def]
@@ -110,3 +121,100 @@ def test_faults_suite_is_registered() -> None:
     assert res.exit_code == 0 and "--fuzz-rate" in res.output
     res = CliRunner().invoke(app, ["faults", "--only", "nope"])
     assert res.exit_code != 0
+
+
+def test_implausible_samples_carry_the_operators_identity_just_ahead() -> None:
+    keys = Keys("faults")
+    base = OperatorSample(
+        4242, 1000, 5_000 * MS, (0.3, 0.0, 0.2), (0.0, 0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3,
+        0, True, (ObjectState(1, 2, (0.4, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),),
+    )  # fmt: skip
+    f = _fuzzer({keys.operator_kinematics: collections.deque([encode_operator(base)])})
+    gate_rejects = 0
+    for _ in range(200):
+        s = decode_operator(f._implausible(keys.operator_kinematics))
+        ahead = s.seq - base.seq
+        assert s.session_tag == 4242 and 1 <= ahead < 2000 and s.engaged
+        assert s.send_ns == base.send_ns + ahead * MS
+        gate = PlausibilityGate(PlausibilityConfig())
+        assert gate.check(base.ee_position_m, base.send_ns, base.send_ns) is None
+        objs = [(o.object_id, o.position_m) for o in s.objects]
+        gate_rejects += gate.check(s.ee_position_m, s.send_ns, s.send_ns, objects=objs) is not None
+    assert gate_rejects > 80  # most are caught by physics (the rest: force, a small jump)
+    # off the operator's kinematic key it is a mutated message, not a well-formed one
+    assert f._implausible(keys.remote_control) != b""
+
+
+def test_spoofs_claim_the_other_role_too() -> None:
+    keys = Keys("faults")
+    f = _fuzzer({})
+    on_op_key = [f._spoofed(keys.operator_kinematics) for _ in range(300)]
+    remote_like = 0
+    for data in on_op_key:
+        try:
+            decode_operator(data)
+        except Exception:
+            decode_remote(data)  # a remote sample on the operator's key
+            remote_like += 1
+    assert 50 < remote_like < 150
+
+
+def test_router_displacement_is_from_where_the_robot_was_before() -> None:
+    before = [(t * MS, False, 0.1 + 0.0001 * (t % 2), 0.0, 0.3) for t in range(1000)]
+    # nothing seen during the outage; afterwards the robot is 5 mm away
+    after = [(t * MS, False, 0.105, 0.0, 0.3) for t in range(3000, 3500)]
+    # 5 mm from the mean position before, less its 0.05 mm spread around that mean
+    assert displacement_from_before_mm(before + after, 1000 * MS, 3500 * MS) == 4.9
+    still = [(t * MS, False, 0.1, 0.0, 0.3) for t in range(3000, 3500)]
+    assert displacement_from_before_mm(before + still, 1000 * MS, 3500 * MS) == 0.0
+    assert displacement_from_before_mm(after, 1000 * MS, 3500 * MS) is None
+
+
+def test_speed_and_workspace_of_the_end_effector() -> None:
+    # 0.1 m/s along x, with 0.05 mm of 1 ms jitter that would read 0.1 m/s more per step
+    rem = [(t * MS, False, 1e-4 * t + 5e-5 * (t % 2), 0.0, 0.2) for t in range(1000)]
+    v = ee_speed_max_m_s(rem, 0, 999 * MS)
+    assert v is not None and abs(v - 0.1) < 0.01
+    assert ee_speed_max_m_s(rem[:5], 0, 999 * MS) is None  # nothing 20 ms apart
+    out = [*rem[:10], (20 * MS, False, 1.6, 0.0, 0.2)]
+    assert outside_workspace(out, 0, 999 * MS, (-1.5, -1.5, -0.5), (1.5, 1.5, 2.0)) == 1
+
+
+def test_soak_growth_slope_and_minutes() -> None:
+    pts = [(10.0 * k, 100.0 + (0.5 * k if k >= 6 else 3.0 * k)) for k in range(61)]  # 10 min
+    g = soak_growth(pts, 60.0, "remote")
+    assert g["remote_growth_mb"] == 27.0 and g["remote_slope_mb_per_min"] == 3.0
+    minutes = g["remote_rss_per_minute_mb"]
+    assert isinstance(minutes, list) and len(minutes) == 11 and minutes[1] == 103.0
+    assert soak_growth([], 60.0, "operator")["operator_growth_mb"] is None
+
+
+def test_metrics_of_router_own_identity_and_soak_rows() -> None:
+    rows = [
+        {"case": "router restart (0 s down)", "survived": True, "remote_resume_ms": 300.0,
+         "router_down_s": 0.0, "remote_outage_ms": 262.0, "operator_outage_ms": 261.0,
+         "operator_resume_ms": 280.0, "remote_hold_ms": 100.5, "displacement_mm": 0.0},
+        {"case": "router restart (10 s down)", "survived": True, "remote_resume_ms": None,
+         "router_down_s": 10.0, "remote_outage_ms": 10400.0,
+         "operator_resume_ms": 200.0, "displacement_mm": 0.0},
+        {"case": "fuzz 5 msgs (random+spoofed)", "survived": True, "displacement_mm": 0.0,
+         "ee_speed_max_m_s": 0.001, "ee_speed_limit_m_s": 0.25, "ee_outside_workspace": 0},
+        {"case": "fuzz 5 msgs (mutated+replayed+implausible)", "survived": True,
+         "displacement_mm": 12.0, "ee_speed_max_m_s": 0.2, "ee_speed_limit_m_s": 0.25,
+         "ee_outside_workspace": 0},
+        {"case": "soak 600 s", "survived": True, "remote_growth_mb": 1.5,
+         "remote_slope_mb_per_min": 0.1, "operator_growth_mb": 20.0,
+         "operator_slope_mb_per_min": 2.3, "operator_growth_net_of_ink_mb": 0.4,
+         "remote_rss_per_minute_mb": [100.0, 101.0], "operator_rss_per_minute_mb": [90.0, None]},
+    ]  # fmt: skip
+    m = metrics_of(rows)
+    assert m["router_resume_max_ms"] == float("inf")  # one never resumed
+    assert m["router_at_once_outage_max_ms"] == 262.0  # the restart at once only
+    assert m["router_hold_max_ms"] == 100.5 and m["displacement_max_mm"] == 0.0
+    assert m["foreign_fuzz_displacement_mm"] == 0.0
+    assert m["own_identity_fuzz_displacement_mm"] == 12.0
+    assert m["own_identity_ee_speed_max_m_s"] == 0.2 and m["fuzz_ee_outside_workspace"] == 0
+    assert m["soak_operator_slope_mb_per_min"] == 2.3 and m["soak_remote_growth_mb"] == 1.5
+    text = "\n".join(markdown_lines({"rows": rows}))
+    assert "Router restart (0.0 s down" in text
+    assert "| operator RSS MB | 90.0 | - |" in text and "inside the operator's identity" in text
