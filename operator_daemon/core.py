@@ -79,6 +79,7 @@ from operator_daemon.vizout import OperatorView
 from shared.arrivals import ArrivalLog
 from shared.binding import PeerBinding
 from shared.clock import ClockFilter, EchoRtt, RttEstimator
+from shared.deadband import ObjectDeadband
 from shared.errors import WireError
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, instance_tag
@@ -192,6 +193,9 @@ class OperatorCore:
         self._last_oneway_ns: int | None = None
         self.jitter: JitterBuffer[RemoteSample] = JitterBuffer(config.jitter)
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
+        # which twin objects each operator sample carries besides the touched one: the moved
+        # ones, and each at least every 100 ms (the remote holds the rest)
+        self._deadband = ObjectDeadband()
         self.clock = ClockFilter()
         self.rtt = RttEstimator()
         self.echo = EchoRtt(estimator=self.rtt)
@@ -461,10 +465,15 @@ class OperatorCore:
                 near = list(self.twin.objects.values())
             else:
                 near = self.twin.nearest(state.position_m, nmax)
+            keep = self._deadband.keep
             for o in near:
                 if len(objs) >= nmax:
                     break
-                if o.object_id not in seen:
+                # the touched one always; the others when they moved (or at their refresh):
+                # the remote holds the twin pose a sample leaves out (shared.deadband)
+                if o.object_id not in seen and keep(
+                    o.object_id, o.version, o.position_m, o.orientation_xyzw, now_ns
+                ):
                     objs.append(
                         ObjectState(o.object_id, o.version, o.position_m, o.orientation_xyzw)
                     )
@@ -583,6 +592,8 @@ class OperatorCore:
         counters = dict(self.counters)
         counters["lost"] = js.lost  # seqs that never arrived (the buffer knows, not a slot)
         counters["kin_received"] = self._kin.received  # handed off by the transport
+        counters["objects_sent"] = self._deadband.kept  # twin object poses the samples carried
+        counters["objects_held"] = self._deadband.skipped  # left out as unchanged
         counters["kin_overwritten"] = self._kin.overwritten  # the tick fell behind the ring
         out: dict[str, Any] = {
             "state": self.state.value,
