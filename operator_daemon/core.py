@@ -59,7 +59,6 @@ from __future__ import annotations
 
 import logging
 import math
-from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -81,6 +80,7 @@ from shared.binding import PeerBinding
 from shared.clock import ClockFilter, EchoRtt, RttEstimator
 from shared.deadband import ObjectDeadband
 from shared.errors import WireError
+from shared.eventlog import IntRing
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats
@@ -216,7 +216,7 @@ class OperatorCore:
         self.ink = VirtualInk()
         self.recorder = DeviceRecorder() if config.outputs.device_record_csv is not None else None
         self._perf = perf_clock
-        self.loop_a_ns: deque[int] = deque(maxlen=LOOP_A_ROWS)
+        self.loop_a_ns = IntRing(LOOP_A_ROWS)  # 8 B a value, resident from the start
         # loop B's last hops: per remote sample the twin took in, (remote send ns on the
         # remote clock, arrival, jitter release = twin updated)
         self._twin_in = TwinInLog()
