@@ -710,6 +710,14 @@ def render(
             f"params: `{json.dumps(result.get('params', {}))}`"
         )
         lines.append("")
+        measured = str(result.get("commit") or "unknown")
+        if measured != commit:
+            # a suite re-rendered from an earlier run (--only, --from-json): said, not hidden
+            lines += [
+                f"**Measured at commit `{measured[:12]}`, not at this report's commit "
+                f"`{commit[:12]}`** (this suite was not rerun for this report).",
+                "",
+            ]
         custom = _custom_section(suite, result, docs, stamp)
         if custom is not None:
             lines += custom

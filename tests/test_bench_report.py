@@ -237,3 +237,16 @@ def test_a_failed_live_condition_is_a_row_with_its_error_and_exit_1(
 def test_with_sim_needs_live() -> None:
     res = CliRunner().invoke(app, ["drawing", "--with-sim", "--quick"])
     assert res.exit_code != 0
+
+
+def test_a_section_measured_at_another_commit_says_so(tmp_path: Path) -> None:
+    from bench.results import git_commit
+
+    here = git_commit() or "unknown"
+    _write(tmp_path, "drawing", {**_result(SIM[:2]), "commit": "0" * 40})
+    _write(tmp_path, "drawing-live", {**_result(SIM[:2]), "commit": here})
+    text = render(tmp_path).read_text()
+    drawing = text.split("## drawing\n", 1)[1].split("\n## ", 1)[0]
+    live = text.split("## drawing-live\n", 1)[1].split("\n## ", 1)[0]
+    assert "**Measured at commit `000000000000`, not at this report's commit" in drawing
+    assert "Measured at commit" not in live
