@@ -8,6 +8,9 @@ stays the reference: ``tests/test_quat.py`` checks every function here against i
 
 Inputs are any sequences of floats (tuples, lists, numpy arrays); outputs are tuples, except
 :func:`matrix`, which returns a 3×3 numpy array for matrix products.
+
+This is the one rotation implementation of both daemons (``operator_daemon.frames`` re-exports
+it for the operator's pose arithmetic); scipy's ``Rotation`` is not used on any per-tick path.
 """
 
 from __future__ import annotations
@@ -73,6 +76,20 @@ def inv_rotate(q: Floats, v: Floats) -> Vec3:
     return rotate(conj(q), v)
 
 
+def transform(position: Floats, q: Floats, v: Floats) -> Vec3:
+    """The point ``v`` of the frame (``position``, ``q``) in the parent frame: q·v + position."""
+    x, y, z = rotate(q, v)
+    return (x + position[0], y + position[1], z + position[2])
+
+
+def inv_transform(position: Floats, q: Floats, v: Floats) -> Vec3:
+    """The parent-frame point ``v`` in the frame (``position``, ``q``): q⁻¹·(v − position)."""
+    return rotate(
+        (-q[0], -q[1], -q[2], q[3]),
+        (v[0] - position[0], v[1] - position[1], v[2] - position[2]),
+    )
+
+
 def matrix(q: Floats) -> NDArray[np.float64]:
     """The 3×3 rotation matrix of the unit quaternion ``q``."""
     x, y, z, w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
@@ -124,3 +141,35 @@ def angle_between(a: Floats, b: Floats) -> float:
         + float(a[3]) * float(b[3])
     )
     return 2.0 * math.acos(min(1.0, d))
+
+
+def from_axis_angle(axis: Floats, angle_rad: float) -> Quat:
+    """Rotation of ``angle_rad`` about ``axis`` (need not be unit; a zero axis: identity)."""
+    ax, ay, az = float(axis[0]), float(axis[1]), float(axis[2])
+    n = math.hypot(ax, ay, az)  # (no underflow for a tiny axis)
+    if n == 0.0:
+        return IDENTITY
+    s = math.sin(0.5 * angle_rad)
+    return (ax / n * s, ay / n * s, az / n * s, math.cos(0.5 * angle_rad))
+
+
+def slerp(a: Floats, b: Floats, t: float) -> Quat:
+    """Spherical interpolation from ``a`` (t = 0) to ``b`` (t = 1) along the short arc, as
+    scipy's ``Slerp``; where the two rotations are within ~3.6° of each other (a·b > 0.9995)
+    a normalised linear blend, within ~1e-6 rad of the true slerp, avoids the division by
+    a small sin θ."""
+    ax, ay, az, aw = float(a[0]), float(a[1]), float(a[2]), float(a[3])
+    bx, by, bz, bw = float(b[0]), float(b[1]), float(b[2]), float(b[3])
+    d = ax * bx + ay * by + az * bz + aw * bw
+    if d < 0.0:
+        bx, by, bz, bw = -bx, -by, -bz, -bw
+        d = -d
+    if d > 0.9995:
+        return normalize(
+            (ax + t * (bx - ax), ay + t * (by - ay), az + t * (bz - az), aw + t * (bw - aw))
+        )
+    theta = math.acos(d)
+    s = math.sin(theta)
+    wa = math.sin((1.0 - t) * theta) / s
+    wb = math.sin(t * theta) / s
+    return (wa * ax + wb * bx, wa * ay + wb * by, wa * az + wb * bz, wa * aw + wb * bw)

@@ -8,6 +8,7 @@ import pybullet as p
 import pytest
 
 from operator_daemon import frames as f
+from shared import quat as qt
 
 
 def test_transforms_match_pybullet() -> None:
@@ -22,14 +23,17 @@ def test_transforms_match_pybullet() -> None:
     assert f.quat_mul(q, q2) == pytest.approx(ref_q, abs=1e-6)
 
 
-def test_angles_slerp_and_rotation_vector() -> None:
+def test_angles_slerp_and_compose() -> None:
     a = f.IDENTITY_Q
     b = f.quat_from_axis_angle((0.0, 0.0, 1.0), 0.5)
     assert f.quat_angle(a, b) == pytest.approx(0.5)
     assert f.quat_angle(a, f.slerp(a, b, 0.5)) == pytest.approx(0.25)
-    assert f.rotation_vector(a, b) == pytest.approx((0.0, 0.0, 0.5))
-    assert f.quat_angle(f.integrate_rotation(a, (0.0, 0.0, 1.0), 0.5), b) == pytest.approx(
-        0.0, abs=1e-7
-    )
     assert f.compose(f.IDENTITY_POSE, ((1.0, 2.0, 3.0), b))[0] == (1.0, 2.0, 3.0)
     assert math.isclose(sum(c * c for c in f.slerp(a, b, 0.3)), 1.0)
+
+
+def test_rotations_are_shared_quat() -> None:
+    """The operator's quaternion names are shared.quat's functions, not copies."""
+    assert f.quat_mul is qt.mul and f.quat_conj is qt.conj and f.quat_rotate is qt.rotate
+    assert f.quat_angle is qt.angle_between and f.slerp is qt.slerp
+    assert f.quat_from_axis_angle is qt.from_axis_angle
