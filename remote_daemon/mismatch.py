@@ -6,7 +6,7 @@ Pure: object poses in, robot target out; nothing here reads a clock or the netwo
 For every object i present in both domains (twin pose (p̂_i, R̂_i) from the operator sample,
 real pose (p_i, R_i) from the observer) and the operator end-effector p̂_e::
 
-    ô_i = closest point of the twin object to p̂_e         (python-fcl, nearest points)
+    ô_i = closest point of the twin object to p̂_e         (shared.geometry, exact)
     o_i = R_i R̂_iᵀ (ô_i − p̂_i) + p_i                       (same material point, real object)
     ξ_i = ‖p̂_e − ô_i‖ / ‖ô_i − o_i‖
     f(ξ) = 3 s² − 2 s³ with s = 2ξ/3 for ξ ≤ 3/2, else 1    (continuous, C¹, max slope 1)
@@ -17,25 +17,22 @@ Edge cases (no NaN, no jumps):
 
 - zero mismatch (‖ô_i − o_i‖ = 0): the object's term is zero (its weight still counts, as the
   formula says: standing on an object that has not moved keeps the robot where the operator is);
-- spheres are answered in closed form (FCL's sphere–sphere distance does not return for
-  coincident centres); every other shape goes to FCL;
-- end-effector on or inside a surface (FCL signed distance ≤ 0, or for a triangle mesh the point
-  is behind the nearest face): the closest point of a *solid* to a point inside it is the point
-  itself, so ô_i = p̂_e and the distance is 0. Objects at distance 0 share all the weight
+- end-effector on or inside a surface: the closest point of a *solid* to a point inside it is
+  the point itself, so ô_i = p̂_e and the distance is 0. Objects at distance 0 share all the weight
   equally (one object: all of it) and get the full shift, which makes p_e equal the
   relative-pose mapping of that object. Approaching from outside, ô_i → p̂_e continuously;
 - objects that exist in only one domain (or whose geometry is unknown) have no corresponding
   material point: they are left out of the sum and of the weights, and counted in
   :attr:`MismatchResult.skipped`;
-- closest points: primitives (box, sphere, cylinder, capsule) in closed form (exact);
-  triangle meshes with python-fcl (BVH distance with nearest points against a 1 µm query
-  sphere — never a zero-radius sphere, on which ``fcl.distance`` hangs);
+- closest points are :meth:`shared.geometry.Shape.closest` in the object's frame: primitives
+  (box, sphere, cylinder, capsule) in closed form, triangle meshes with python-fcl (inside or
+  outside by the pseudo-normal of the nearest feature);
 - many objects: a broad phase (world AABBs in numpy, vectorised) bounds every object's distance
   from below and its mismatch from above (‖o − ô‖ ≤ 2 sin(θ/2)·r + ‖p − p̂‖, θ the rotation
   between the twin and real poses, r the shape's radius about its origin). An object with
   ``lower_bound ≥ 3/2 · mismatch_bound`` has f = 1 and shifts nothing, so it needs no nearest
   points. Its distance still enters the weight normalisation: ``weights="exact"`` (default)
-  asks FCL for it, ``weights="broad_phase"`` uses the AABB lower bound instead (an
+  measures it, ``weights="broad_phase"`` uses the AABB lower bound instead (an
   approximation that only changes how much the far objects dilute the near ones, for scenes
   with thousands of objects).
 
@@ -48,57 +45,27 @@ Switch it off (``enabled=False``) and the target is simply the operator's pose.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
-import fcl
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
-from scipy.spatial.transform import Rotation
 
 from shared import quat as qt
 from shared.config import Frozen
+from shared.errors import SceneError
+from shared.geometry import Shape
 
 Vec = NDArray[np.float64]
+Vec3 = tuple[float, float, float]
 
 #: The blend threshold: f reaches 1 (fully absolute) at ξ = 3/2 (spec 02, continuous form).
 XI_THRESHOLD = 1.5
 #: Distances at or below this count as contact (m).
 CONTACT_EPS_M = 1e-9
-#: Radius of the point-sized FCL query sphere for meshes (never 0: FCL hangs on a 0 radius).
-QUERY_RADIUS_M = 1e-6
-
-
-def _primitive_closest(kind: str, dims: Vec, q: Vec) -> tuple[bool, Vec]:
-    """Closed-form closest point of a primitive (in its own frame) to the local point ``q``:
-    (inside or on it, closest surface point). Exact, unlike FCL's GJK on a point-sized sphere
-    (≈1 µm) — and FCL's capsule/point query was seen to hang."""
-    if kind == "box":
-        near = np.clip(q, -dims, dims)
-        return bool(np.all(np.abs(q) <= dims)), near
-    if kind == "sphere":
-        r = float(dims[0])
-        n = float(np.linalg.norm(q))
-        if n <= r:
-            return True, q.copy()
-        return False, q * (r / n)
-    r, hl = float(dims[0]), float(dims[1])
-    if kind == "capsule":
-        axis_pt = np.array([0.0, 0.0, min(max(float(q[2]), -hl), hl)])
-        d = q - axis_pt
-        n = float(np.linalg.norm(d))
-        if n <= r:
-            return True, q.copy()
-        return False, axis_pt + d * (r / n)
-    # cylinder along z
-    rho = float(np.hypot(q[0], q[1]))
-    z = float(q[2])
-    if rho <= r and abs(z) <= hl:
-        return True, q.copy()
-    scale = min(1.0, r / rho) if rho > 0.0 else 1.0
-    return False, np.array([q[0] * scale, q[1] * scale, min(max(z, -hl), hl)])
 
 
 class MismatchConfig(Frozen):
@@ -152,95 +119,6 @@ class Pose:
         )
 
 
-@dataclass(frozen=True)
-class CollisionShape:
-    """An object's collision geometry in its own frame, for exact closest-point queries.
-
-    ``half_extents_m`` is the half size of the shape's AABB about the frame origin (the frame
-    origin is the AABB centre for every primitive); ``radius_m`` bounds ‖x‖ over the shape.
-    ``face_normals`` (meshes only) tell inside from outside at the nearest triangle.
-    """
-
-    kind: Literal["box", "sphere", "cylinder", "capsule", "mesh"]
-    dims: Vec  # box half extents; sphere (r,); cylinder / capsule (r, half length)
-    half_extents_m: Vec
-    center_m: Vec
-    radius_m: float
-    geometry: fcl.CollisionGeometry | None = None  # meshes only
-    face_normals: Vec | None = None
-    sphere_radius_m: float | None = None
-
-    @staticmethod
-    def box(size_m: Sequence[float]) -> CollisionShape:
-        size = np.asarray(size_m, dtype=float).reshape(3)
-        if not np.all(size > 0.0):
-            raise ValueError(f"box size must be > 0, got {list(size)}")
-        return CollisionShape(
-            "box", size / 2.0, size / 2.0, np.zeros(3), float(np.linalg.norm(size) / 2.0)
-        )
-
-    @staticmethod
-    def sphere(radius_m: float) -> CollisionShape:
-        r = float(radius_m)
-        if not r > 0.0:
-            raise ValueError(f"sphere radius must be > 0, got {r}")
-        return CollisionShape("sphere", np.array([r]), np.full(3, r), np.zeros(3), r)
-
-    @staticmethod
-    def cylinder(radius_m: float, length_m: float) -> CollisionShape:
-        """A cylinder along its local z axis, centred on the origin."""
-        r, h = float(radius_m), float(length_m)
-        if not (r > 0.0 and h > 0.0):
-            raise ValueError(f"cylinder radius and length must be > 0, got {r}, {h}")
-        return CollisionShape(
-            "cylinder",
-            np.array([r, h / 2.0]),
-            np.array([r, r, h / 2.0]),
-            np.zeros(3),
-            float(np.hypot(r, h / 2)),
-        )
-
-    @staticmethod
-    def capsule(radius_m: float, length_m: float) -> CollisionShape:
-        """A capsule along its local z axis: ``length_m`` between the cap centres."""
-        r, h = float(radius_m), float(length_m)
-        if not (r > 0.0 and h >= 0.0):
-            raise ValueError(f"capsule radius must be > 0 and length >= 0, got {r}, {h}")
-        return CollisionShape(
-            "capsule",
-            np.array([r, h / 2.0]),
-            np.array([r, r, h / 2.0 + r]),
-            np.zeros(3),
-            h / 2.0 + r,
-        )
-
-    @staticmethod
-    def mesh(vertices_m: ArrayLike, faces: ArrayLike) -> CollisionShape:
-        """A triangle mesh (vertices in the object frame). Inside/outside is judged by the
-        normal of the nearest triangle, so the mesh should be closed and outward-oriented."""
-        verts = np.asarray(vertices_m, dtype=float).reshape(-1, 3)
-        tris = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-        model = fcl.BVHModel()
-        model.beginModel(len(verts), len(tris))
-        model.addSubModel(verts, tris)
-        model.endModel()
-        lo, hi = verts.min(axis=0), verts.max(axis=0)
-        normals = np.cross(
-            verts[tris[:, 1]] - verts[tris[:, 0]], verts[tris[:, 2]] - verts[tris[:, 0]]
-        )
-        norms = np.linalg.norm(normals, axis=1, keepdims=True)
-        normals = np.divide(normals, norms, out=np.zeros_like(normals), where=norms > 0)
-        return CollisionShape(
-            "mesh",
-            (hi - lo) / 2.0,
-            (hi - lo) / 2.0,
-            (hi + lo) / 2.0,
-            float(np.max(np.linalg.norm(verts, axis=1))),
-            model,
-            normals,
-        )
-
-
 @dataclass(frozen=True, slots=True)
 class ObjectTerm:
     """One object's part in the target (for diagnostics and tests)."""
@@ -280,16 +158,24 @@ def relative_pose_mapping(
     Returns (position, quaternion xyzw); the quaternion is the identity-rotated operator
     orientation (identity if none is given)."""
     pe = np.asarray(ee_position_m, dtype=float).reshape(3)
-    rel = (
-        Rotation.from_quat(real.orientation_xyzw) * Rotation.from_quat(twin.orientation_xyzw).inv()
-    )
-    pos = rel.apply(pe - np.asarray(twin.position_m)) + np.asarray(real.position_m)
+    rel = qt.mul(real.orientation_xyzw, qt.conj(twin.orientation_xyzw))
+    tp, rp = twin.position_m, real.position_m
+    x, y, z = qt.rotate(rel, (pe[0] - tp[0], pe[1] - tp[1], pe[2] - tp[2]))
     q_op = (
-        Rotation.identity()
+        qt.IDENTITY
         if ee_orientation_xyzw is None
-        else Rotation.from_quat(ee_orientation_xyzw)
+        else qt.normalize(np.asarray(ee_orientation_xyzw, dtype=float).reshape(4))
     )
-    return pos, (rel * q_op).as_quat()
+    return np.array((x + rp[0], y + rp[1], z + rp[2])), np.array(qt.mul(rel, q_op))
+
+
+def closest_point_at(shape: Shape, pose: Pose, point_m: Vec3) -> tuple[float, Vec3]:
+    """(distance, closest point) of ``shape`` placed at ``pose`` to the world point
+    ``point_m``; on or inside the solid: (0, the point itself)."""
+    d, c = shape.closest(qt.inv_transform(pose.position_m, pose.orientation_xyzw, point_m))
+    if d <= 0.0:
+        return 0.0, point_m
+    return d, qt.transform(pose.position_m, pose.orientation_xyzw, c)
 
 
 def _aabb_lower_bounds(point: Vec, centers: Vec, rots: Vec, half: Vec) -> NDArray[np.float64]:
@@ -303,36 +189,27 @@ class MismatchMapper:
     """Computes robot targets for a set of object geometries (see module docstring).
 
     The geometry registry changes only when the scene changes (:meth:`set_shape`,
-    :meth:`remove_shape`); :meth:`target` is a pure function of the poses passed in
-    (FCL objects are reused internally, their transforms set on every call).
+    :meth:`remove_shape`); :meth:`target` is a pure function of the poses passed in.
     """
 
     def __init__(
         self,
-        shapes: Mapping[int, CollisionShape] | None = None,
+        shapes: Mapping[int, Shape] | None = None,
         config: MismatchConfig | None = None,
     ) -> None:
         self.config = config or MismatchConfig()
-        self._shapes: dict[int, CollisionShape] = {}
-        self._objs: dict[int, fcl.CollisionObject] = {}
-        # A point-sized query sphere for meshes. Never radius 0: python-fcl's distance with
-        # an fcl.Sphere(0.0) never returns (found by the lead); the radius is irrelevant
-        # because the distance is recomputed from the nearest point.
-        self._point = fcl.CollisionObject(fcl.Sphere(QUERY_RADIUS_M), fcl.Transform())
-        self._request = fcl.DistanceRequest(enable_nearest_points=True)
+        self._shapes: dict[int, Shape] = {}
         for oid, shape in (shapes or {}).items():
             self.set_shape(oid, shape)
 
-    def set_shape(self, object_id: int, shape: CollisionShape) -> None:
+    def set_shape(self, object_id: int, shape: Shape) -> None:
+        """Register (or replace) an object's geometry; it must be bounded (not a plane)."""
+        if not shape.bounded:
+            raise SceneError(f"object {object_id}: the mismatch needs a bounded shape, got {shape}")
         self._shapes[object_id] = shape
-        if shape.geometry is not None:
-            self._objs[object_id] = fcl.CollisionObject(shape.geometry, fcl.Transform())
-        else:
-            self._objs.pop(object_id, None)
 
     def remove_shape(self, object_id: int) -> None:
         self._shapes.pop(object_id, None)
-        self._objs.pop(object_id, None)
 
     @property
     def object_ids(self) -> tuple[int, ...]:
@@ -345,43 +222,36 @@ class MismatchMapper:
 
         On or inside the solid: (0, the point itself)."""
         pt = np.asarray(point_m, dtype=float).reshape(3)
-        shape = self._shapes[object_id]
-        rot = pose.rotation()
-        origin = np.asarray(pose.position_m, dtype=float)
-        if shape.kind != "mesh":
-            local = rot.T @ (pt - origin)
-            inside, near_local = _primitive_closest(shape.kind, shape.dims, local)
-            if inside:
-                return 0.0, pt.copy()
-            nearest = rot @ near_local + origin
-            return float(np.linalg.norm(pt - nearest)), nearest
-        return self._mesh_closest(object_id, shape, rot, origin, pt)
-
-    def _mesh_closest(
-        self, object_id: int, shape: CollisionShape, rot: Vec, origin: Vec, pt: Vec
-    ) -> tuple[float, Vec]:
-        obj = self._objs[object_id]
-        obj.setTransform(fcl.Transform(rot, origin))
-        self._point.setTranslation(pt)
-        result = fcl.DistanceResult()
-        dist = float(fcl.distance(obj, self._point, self._request, result))
-        if not np.isfinite(dist) or dist <= CONTACT_EPS_M:
-            return 0.0, pt.copy()  # touching (FCL's nearest points are undefined then)
-        raw = np.asarray(result.nearest_points[0], dtype=float)
-        # python-fcl reports BVH nearest points in the mesh's local frame (primitives: world);
-        # take whichever reading is consistent with the reported distance
-        world = rot @ raw + origin
-        expect = dist + QUERY_RADIUS_M
-        if abs(np.linalg.norm(pt - raw) - expect) < abs(np.linalg.norm(pt - world) - expect):
-            world = raw
-        if shape.face_normals is not None and 0 <= result.b1 < len(shape.face_normals):
-            normal_world = rot @ shape.face_normals[result.b1]
-            if float(np.dot(pt - world, normal_world)) < 0.0:
-                return 0.0, pt.copy()  # behind the nearest face: inside the mesh
-        return float(np.linalg.norm(pt - world)), world
+        d, c = closest_point_at(
+            self._shapes[object_id], pose, (float(pt[0]), float(pt[1]), float(pt[2]))
+        )
+        return d, np.array(c)
 
     def distance(self, object_id: int, pose: Pose, point_m: ArrayLike) -> float:
         return self.closest_point(object_id, pose, point_m)[0]
+
+    def _far(
+        self, pe: Vec, ids: list[int], twin: Mapping[int, Pose], real: Mapping[int, Pose]
+    ) -> dict[int, float]:
+        """The broad phase (``weights="broad_phase"``): objects whose AABB lower bound is at
+        least 3/2 of their mismatch bound (f = 1: they shift nothing), with that bound."""
+        t_q = [twin[i].orientation_xyzw for i in ids]
+        r_q = [real[i].orientation_xyzw for i in ids]
+        t_pos = np.array([twin[i].position_m for i in ids], dtype=float)
+        r_pos = np.array([real[i].position_m for i in ids], dtype=float)
+        t_mats = np.array([qt.matrix(q) for q in t_q])
+        bounds = [self._shapes[i].bound_aabb() for i in ids]
+        local_c = np.array([c for c, _ in bounds], dtype=float)
+        half = np.array([h for _, h in bounds], dtype=float)
+        radius = np.array([self._shapes[i].radius_m for i in ids])
+        centers = t_pos + np.einsum("nij,nj->ni", t_mats, local_c)
+        lower = _aabb_lower_bounds(pe, centers, t_mats, half)
+        angle = np.array([qt.angle_between(r, t) for r, t in zip(r_q, t_q, strict=True)])
+        mismatch_bound = 2.0 * np.sin(np.minimum(angle, np.pi) / 2.0) * radius + np.linalg.norm(
+            r_pos - t_pos, axis=1
+        )
+        far = (lower > CONTACT_EPS_M) & (lower >= XI_THRESHOLD * mismatch_bound)
+        return {k: float(lower[k]) for k in np.flatnonzero(far).tolist()}
 
     # ------------------------------------------------------------------ target
 
@@ -397,82 +267,74 @@ class MismatchMapper:
         qe = np.asarray(ee_orientation_xyzw, dtype=float).reshape(4)
         if not self.config.enabled:
             return MismatchResult(pe.copy(), qe.copy(), np.zeros(3), enabled=False)
-        ids = [i for i in twin if i in real and i in self._shapes]
+        shapes = self._shapes
+        ids = [i for i in twin if i in real and i in shapes]
         skipped = tuple(
-            sorted(set(twin) ^ set(real) | {i for i in twin if i in real and i not in self._shapes})
+            sorted(set(twin) ^ set(real) | {i for i in twin if i in real and i not in shapes})
         )
         if not ids:
             return MismatchResult(pe.copy(), qe.copy(), np.zeros(3), skipped=skipped)
 
-        n = len(ids)
-        t_pos = np.array([twin[i].position_m for i in ids], dtype=float)
-        r_pos = np.array([real[i].position_m for i in ids], dtype=float)
-        t_q = [twin[i].orientation_xyzw for i in ids]
-        r_q = [real[i].orientation_xyzw for i in ids]
-        rel_q = [qt.mul(r, qt.conj(t)) for r, t in zip(r_q, t_q, strict=True)]  # R_i R̂_iᵀ
-        t_mats = np.array([qt.matrix(q) for q in t_q])
-        rel_mats = np.array([qt.matrix(q) for q in rel_q])
-        half = np.array([self._shapes[i].half_extents_m for i in ids])
-        local_c = np.array([self._shapes[i].center_m for i in ids])
-        radius = np.array([self._shapes[i].radius_m for i in ids])
-        centers = t_pos + np.einsum("nij,nj->ni", t_mats, local_c)
-        lower = _aabb_lower_bounds(pe, centers, t_mats, half)
-        angle = np.array([qt.angle_between(r, t) for r, t in zip(r_q, t_q, strict=True)])
-        mismatch_bound = 2.0 * np.sin(np.minimum(angle, np.pi) / 2.0) * radius + np.linalg.norm(
-            r_pos - t_pos, axis=1
-        )
-        near = (lower <= CONTACT_EPS_M) | (lower < XI_THRESHOLD * mismatch_bound)
-
-        dist = np.empty(n)
-        twin_pt = np.empty((n, 3))
-        exact = np.zeros(n, dtype=bool)
+        far = self._far(pe, ids, twin, real) if self.config.weights == "broad_phase" else {}
+        px, py, pz = float(pe[0]), float(pe[1]), float(pe[2])
+        # per object: (distance, ô, o, o − ô, ‖o − ô‖, R R̂ᵀ, exact)
+        rows: list[tuple[float, Vec3, Vec3, Vec3, float, qt.Quat, bool]] = []
         queries = 0
+        contacts = 0
         for k, oid in enumerate(ids):
-            if near[k] or self.config.weights == "exact" or lower[k] <= CONTACT_EPS_M:
-                dist[k], twin_pt[k] = self.closest_point(oid, twin[oid], pe)
-                exact[k] = True
+            tw, rl = twin[oid], real[oid]
+            (tx, ty, tz), tq = tw.position_m, tw.orientation_xyzw
+            rx, ry, rz = rl.position_m
+            rel = qt.mul(rl.orientation_xyzw, qt.conj(tq))  # R_i R̂_iᵀ
+            lower = far.get(k)
+            if lower is None:
+                dist, (ox, oy, oz) = closest_point_at(shapes[oid], tw, (px, py, pz))
                 queries += 1
             else:
-                dist[k], twin_pt[k] = lower[k], pe  # no shift: f = 1 guaranteed
-        real_pt = np.einsum("nij,nj->ni", rel_mats, twin_pt - t_pos) + r_pos
-        delta = real_pt - twin_pt
-        mismatch = np.linalg.norm(delta, axis=1)
+                dist, (ox, oy, oz) = lower, (px, py, pz)  # no shift: f = 1 guaranteed
+            ax, ay, az = qt.rotate(rel, (ox - tx, oy - ty, oz - tz))
+            real_pt = (ax + rx, ay + ry, az + rz)
+            dx, dy, dz = real_pt[0] - ox, real_pt[1] - oy, real_pt[2] - oz
+            mismatch = math.sqrt(dx * dx + dy * dy + dz * dz)
+            contacts += dist <= CONTACT_EPS_M
+            rows.append((dist, (ox, oy, oz), real_pt, (dx, dy, dz), mismatch, rel, lower is None))
 
-        contact = dist <= CONTACT_EPS_M
-        if contact.any():
-            weights = contact / float(contact.sum())
+        if contacts:
+            weights = [1.0 / contacts if r[0] <= CONTACT_EPS_M else 0.0 for r in rows]
         else:
-            inv = 1.0 / dist
-            weights = inv / inv.sum()
+            inv = [1.0 / r[0] for r in rows]
+            total = sum(inv)
+            weights = [w / total for w in inv]
 
-        xi = np.full(n, np.inf)
-        fs = np.ones(n)
-        for k in range(n):
-            if exact[k] and mismatch[k] > 0.0:
-                xi[k] = dist[k] / mismatch[k]
-                fs[k] = blend(float(xi[k]))
-        gain = weights * (1.0 - fs)  # zero for zero mismatch (f = 1) and far objects
-        shift = (gain[:, None] * delta).sum(axis=0)
-        position = pe + shift
+        sx = sy = sz = 0.0
+        gains: list[float] = []
+        terms: list[ObjectTerm] = []
+        for oid, w, (dist, twin_pt, real_pt, delta, mismatch, _, exact) in zip(
+            ids, weights, rows, strict=True
+        ):
+            xi, f = math.inf, 1.0
+            if exact and mismatch > 0.0:
+                xi = dist / mismatch
+                f = blend(xi)
+            gain = w * (1.0 - f)  # zero for zero mismatch (f = 1) and far objects
+            gains.append(gain)
+            sx += gain * delta[0]
+            sy += gain * delta[1]
+            sz += gain * delta[2]
+            terms.append(
+                ObjectTerm(oid, dist, np.array(twin_pt), np.array(real_pt), xi, f, w, exact)
+            )
+        position = np.array((px + sx, py + sy, pz + sz))
 
         if self.config.orientation:
-            rotvecs = np.array([qt.to_rotvec(q) for q in rel_q])
-            rotvec = (gain[:, None] * rotvecs).sum(axis=0)
-            orientation = np.array(qt.mul(qt.from_rotvec(rotvec), qe))
+            vx = vy = vz = 0.0
+            for gain, row in zip(gains, rows, strict=True):
+                if gain != 0.0:
+                    a, b, c = qt.to_rotvec(row[5])
+                    vx, vy, vz = vx + gain * a, vy + gain * b, vz + gain * c
+            orientation = np.array(qt.mul(qt.from_rotvec((vx, vy, vz)), qe))
         else:
             orientation = qe.copy()
-
-        terms = tuple(
-            ObjectTerm(
-                oid,
-                float(dist[k]),
-                twin_pt[k].copy(),
-                real_pt[k].copy(),
-                float(xi[k]),
-                float(fs[k]),
-                float(weights[k]),
-                bool(exact[k]),
-            )
-            for k, oid in enumerate(ids)
+        return MismatchResult(
+            position, orientation, np.array((sx, sy, sz)), tuple(terms), skipped, queries
         )
-        return MismatchResult(position, orientation, shift, terms, skipped, queries)

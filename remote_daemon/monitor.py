@@ -49,7 +49,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
 from functools import partial
 from typing import Literal, Protocol
@@ -60,12 +60,12 @@ import trimesh
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, model_validator
 from scipy.linalg import lapack
-from scipy.spatial.transform import Rotation
 
 from remote_daemon.arm import ArmKinematics
 from shared import quat as qt
 from shared.config import Frozen
 from shared.errors import ConfigError, SceneError
+from shared.geometry import Box, Capsule, Cylinder, Mesh, Shape, Sphere
 
 Vec = NDArray[np.float64]
 
@@ -235,52 +235,45 @@ class _BodyLike(Protocol):
     def radius_m(self) -> float: ...
 
 
-@dataclass
 class Obstacle:
-    """A collision object of the scene (or a restricted zone), in the world frame.
+    """A collision object of the scene (or a restricted zone): a
+    :class:`shared.geometry.Shape` placed in the world frame.
 
-    Build with :meth:`box`, :meth:`sphere`, :meth:`cylinder`, :meth:`capsule` or :meth:`mesh`;
-    move with :meth:`move` (which bumps ``version``, so the monitor knows to refresh what it
-    caches about the obstacle). ``normal_at`` gives the outward surface normal nearest to a
-    point (used when FCL's nearest points coincide).
+    Build from any bounded shape (``Obstacle("ball", Sphere(0.1), pos)``), or a box from its
+    full size with :meth:`box` (as in :class:`ZoneConfig`); move with :meth:`move`
+    (which bumps ``version``, so the monitor knows to refresh what it caches about the
+    obstacle). :meth:`contains` and :meth:`normal_at` are the shape's, in world coordinates
+    (the normal is used when FCL's nearest points coincide).
 
-    ``bound_center``/``bound_half``/``bound_inflate`` describe, in the obstacle's own frame, a
-    box (centre, half extents) grown by a radius that contains the shape: the shape itself for
-    a box, a point or segment grown by the radius for a sphere or capsule, the local bounding
-    box of the vertices otherwise. The monitor's broad phase measures robot bounding spheres
-    against it."""
+    ``bound_center``/``bound_half``/``bound_inflate`` are the shape's broad-phase bound, in the
+    obstacle's own frame: a box (centre, half extents) that, grown by a ball of radius
+    ``bound_inflate``, contains the shape. The monitor's broad phase measures robot bounding
+    spheres against it."""
 
-    name: str
-    kind: ZoneShape
-    dims: Vec  # box half extents; sphere (r,); cylinder/capsule (r, half length)
-    geometry: fcl.CollisionGeometry
-    local_verts: Vec  # points whose hull bounds the shape (for the AABB)
-    pos: Vec = field(default_factory=lambda: np.zeros(3))
-    rot: Vec = field(default_factory=lambda: np.eye(3))
-    obj: fcl.CollisionObject = field(init=False)
-    aabb_lo: Vec = field(init=False)
-    aabb_hi: Vec = field(init=False)
-    trimesh_: trimesh.Trimesh | None = None
-    version: int = field(init=False, default=0)
-    bound_center: Vec = field(init=False)
-    bound_half: Vec = field(init=False)
-    bound_inflate: float = field(init=False, default=0.0)
+    def __init__(
+        self,
+        name: str,
+        shape: Shape,
+        pos: ArrayLike = (0.0, 0.0, 0.0),
+        quat: ArrayLike = (0.0, 0.0, 0.0, 1.0),
+    ) -> None:
+        if not shape.bounded:
+            raise SceneError(f"obstacle {name!r}: the monitor needs a bounded shape, got {shape}")
+        self.name = name
+        self.shape = shape
+        self.obj = fcl.CollisionObject(shape.collision_geometry())
+        self.bound_center = np.array(shape.bound_center, dtype=float)
+        self.bound_half = np.array(shape.bound_half, dtype=float)
+        self.bound_inflate = float(shape.bound_inflate)
+        self.version = 0
+        self.move(pos, quat)
 
-    def __post_init__(self) -> None:
-        self.obj = fcl.CollisionObject(self.geometry)
-        if self.kind == "box":
-            self.bound_center, self.bound_half = np.zeros(3), np.array(self.dims, dtype=float)
-        elif self.kind == "sphere":
-            self.bound_center, self.bound_half = np.zeros(3), np.zeros(3)
-            self.bound_inflate = float(self.dims[0])
-        elif self.kind == "capsule":
-            self.bound_center = np.zeros(3)
-            self.bound_half = np.array([0.0, 0.0, float(self.dims[1])])
-            self.bound_inflate = float(self.dims[0])
-        else:
-            lo, hi = self.local_verts.min(axis=0), self.local_verts.max(axis=0)
-            self.bound_center, self.bound_half = (lo + hi) / 2.0, (hi - lo) / 2.0
-        self.move(self.pos, Rotation.from_matrix(self.rot).as_quat())
+    @property
+    def kind(self) -> str:
+        return self.shape.kind
+
+    def __repr__(self) -> str:
+        return f"Obstacle({self.name!r}, {self.shape!r}, pos={self._pos})"
 
     @classmethod
     def box(
@@ -290,184 +283,51 @@ class Obstacle:
         pos: ArrayLike = (0, 0, 0),
         quat: ArrayLike = (0, 0, 0, 1),
     ) -> Obstacle:
-        size = np.asarray(size_m, dtype=float)
-        h = size / 2.0
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
-        return cls(name, "box", h, fcl.Box(*size), corners, *_pose(pos, quat))
-
-    @classmethod
-    def sphere(cls, name: str, radius_m: float, pos: ArrayLike = (0, 0, 0)) -> Obstacle:
-        r = float(radius_m)
-        return cls(
-            name,
-            "sphere",
-            np.array([r]),
-            fcl.Sphere(r),
-            np.array([[-r] * 3, [r] * 3]),
-            *_pose(pos, (0, 0, 0, 1)),
-        )
-
-    @classmethod
-    def cylinder(
-        cls,
-        name: str,
-        radius_m: float,
-        length_m: float,
-        pos: ArrayLike = (0, 0, 0),
-        quat: ArrayLike = (0, 0, 0, 1),
-    ) -> Obstacle:
-        r, hl = float(radius_m), float(length_m) / 2
-        box = np.array(
-            [[sx * r, sy * r, sz * hl] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
-        )
-        return cls(
-            name, "cylinder", np.array([r, hl]), fcl.Cylinder(r, length_m), box, *_pose(pos, quat)
-        )
-
-    @classmethod
-    def capsule(
-        cls,
-        name: str,
-        radius_m: float,
-        length_m: float,
-        pos: ArrayLike = (0, 0, 0),
-        quat: ArrayLike = (0, 0, 0, 1),
-    ) -> Obstacle:
-        r, hl = float(radius_m), float(length_m) / 2
-        box = np.array(
-            [[sx * r, sy * r, sz * (hl + r)] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
-        )
-        return cls(
-            name, "capsule", np.array([r, hl]), fcl.Capsule(r, length_m), box, *_pose(pos, quat)
-        )
-
-    @classmethod
-    def mesh(
-        cls,
-        name: str,
-        vertices: ArrayLike,
-        faces: ArrayLike,
-        pos: ArrayLike = (0, 0, 0),
-        quat: ArrayLike = (0, 0, 0, 1),
-    ) -> Obstacle:
-        verts = np.asarray(vertices, dtype=float)
-        tris = np.asarray(faces, dtype=np.int64)
-        model = fcl.BVHModel()
-        model.beginModel(len(verts), len(tris))
-        model.addSubModel(verts, tris)
-        model.endModel()
-        tm = trimesh.Trimesh(verts, tris, process=False)
-        return cls(name, "mesh", np.zeros(0), model, verts, *_pose(pos, quat), trimesh_=tm)
+        size = np.asarray(size_m, dtype=float).reshape(3)
+        return cls(name, Box(size / 2.0), pos, quat)
 
     @classmethod
     def from_zone(cls, zone: ZoneConfig) -> Obstacle:
+        size = zone.size_m
+        shape: Shape
         if zone.shape == "box":
-            return cls.box(zone.name, zone.size_m, zone.pos_m, zone.quat_xyzw)
-        if zone.shape == "sphere":
-            return cls.sphere(zone.name, zone.size_m[0], zone.pos_m)
-        if zone.shape == "cylinder":
-            return cls.cylinder(
-                zone.name, zone.size_m[0], zone.size_m[1], zone.pos_m, zone.quat_xyzw
-            )
-        if zone.shape == "capsule":
-            return cls.capsule(
-                zone.name, zone.size_m[0], zone.size_m[1], zone.pos_m, zone.quat_xyzw
-            )
-        try:
-            loaded = trimesh.load(str(zone.mesh_path), force="mesh", process=False)
-        except (OSError, ValueError) as err:
-            raise SceneError(
-                f"zone {zone.name!r}: cannot load mesh {zone.mesh_path!r}: {err}"
-            ) from None
-        if not isinstance(loaded, trimesh.Trimesh):
-            raise SceneError(f"zone {zone.name!r}: {zone.mesh_path!r} is not a triangle mesh")
-        verts = np.asarray(loaded.vertices, dtype=float) * np.asarray(zone.size_m)
-        return cls.mesh(zone.name, verts, loaded.faces, zone.pos_m, zone.quat_xyzw)
+            shape = Box(np.asarray(size, dtype=float) / 2.0)
+        elif zone.shape == "sphere":
+            shape = Sphere(size[0])
+        elif zone.shape == "cylinder":
+            shape = Cylinder(size[0], size[1])
+        elif zone.shape == "capsule":
+            shape = Capsule(size[0], size[1])
+        else:
+            try:
+                loaded = trimesh.load(str(zone.mesh_path), force="mesh", process=False)
+            except (OSError, ValueError) as err:
+                raise SceneError(
+                    f"zone {zone.name!r}: cannot load mesh {zone.mesh_path!r}: {err}"
+                ) from None
+            if not isinstance(loaded, trimesh.Trimesh):
+                raise SceneError(f"zone {zone.name!r}: {zone.mesh_path!r} is not a triangle mesh")
+            shape = Mesh(np.asarray(loaded.vertices, dtype=float) * np.asarray(size), loaded.faces)
+        return cls(zone.name, shape, zone.pos_m, zone.quat_xyzw)
 
     def move(self, pos: ArrayLike, quat: ArrayLike) -> None:
-        """Place the obstacle at world ``pos`` with orientation ``quat`` (xyzw)."""
-        self.pos, self.rot = _pose(pos, quat)
+        """Place the obstacle at world ``pos`` with orientation ``quat`` (xyzw, normalised
+        here as scipy's from_quat would)."""
+        p = np.asarray(pos, dtype=float).reshape(3)
+        q = qt.normalize(np.asarray(quat, dtype=float).reshape(4))
+        self.pos, self.rot, self.quat = p.copy(), qt.matrix(q), q
+        self._pos = (float(p[0]), float(p[1]), float(p[2]))
         self.obj.setTransform(fcl.Transform(self.rot, self.pos))
-        world = self.local_verts @ self.rot.T + self.pos
-        self.aabb_lo, self.aabb_hi = world.min(axis=0), world.max(axis=0)
         self.version += 1
 
-    def contains(self, point: ArrayLike) -> bool:
+    def contains(self, point: qt.Floats) -> bool:
         """Whether a world point lies inside the (closed) shape."""
-        local = self.rot.T @ (np.asarray(point, dtype=float) - self.pos)
-        if self.kind == "box":
-            return bool(np.all(np.abs(local) <= self.dims))
-        if self.kind == "sphere":
-            return bool(np.linalg.norm(local) <= self.dims[0])
-        if self.kind == "cylinder":
-            return bool(
-                np.hypot(local[0], local[1]) <= self.dims[0] and abs(local[2]) <= self.dims[1]
-            )
-        if self.kind == "capsule":
-            z = float(np.clip(local[2], -self.dims[1], self.dims[1]))
-            return bool(np.linalg.norm(local - np.array([0, 0, z])) <= self.dims[0])
-        if self.trimesh_ is None:
-            return False
-        return _winding_number(self.trimesh_.triangles, local) > 0.5
+        return self.shape.contains(qt.inv_transform(self._pos, self.quat, point))
 
-    def normal_at(self, point: ArrayLike) -> Vec:
+    def normal_at(self, point: qt.Floats) -> Vec:
         """Outward unit normal of the surface part nearest to the world ``point``."""
-        local = self.rot.T @ (np.asarray(point, dtype=float) - self.pos)
-        n = np.zeros(3)
-        if self.kind == "box":
-            k = int(np.argmax(np.abs(local) - self.dims))
-            n[k] = 1.0 if local[k] >= 0 else -1.0
-        elif self.kind == "sphere":
-            n = local
-        elif self.kind in ("cylinder", "capsule"):
-            r, hl = self.dims
-            radial = np.array([local[0], local[1], 0.0])
-            if self.kind == "capsule":
-                z = float(np.clip(local[2], -hl, hl))
-                n = local - np.array([0.0, 0.0, z])
-            elif abs(local[2]) - hl > np.linalg.norm(radial) - r:
-                n[2] = 1.0 if local[2] >= 0 else -1.0
-            else:
-                n = radial
-        elif self.trimesh_ is not None:
-            # brute force over the faces (trimesh.proximity needs rtree, not a dependency)
-            tris = self.trimesh_.triangles
-            near = trimesh.triangles.closest_point(tris, np.broadcast_to(local, (len(tris), 3)))
-            k = int(np.argmin(((near - local) ** 2).sum(axis=1)))
-            n = np.asarray(self.trimesh_.face_normals[k], dtype=float)
-        norm = float(np.linalg.norm(n))
-        if norm < 1e-12:
-            n, norm = np.array([0.0, 0.0, 1.0]), 1.0
-        return self.rot @ (n / norm)
-
-    def aabb_distance(self, center: Vec) -> float:
-        """Distance from a world point to the obstacle's axis-aligned bounding box."""
-        gap = np.maximum(np.maximum(self.aabb_lo - center, center - self.aabb_hi), 0.0)
-        return float(np.linalg.norm(gap))
-
-
-def _winding_number(triangles: NDArray[np.float64], point: Vec) -> float:
-    """|Generalised winding number| of a closed triangle mesh about ``point`` (≈1 inside,
-    ≈0 outside; van Oosterom–Strackee solid angles). trimesh's ``contains`` needs rtree,
-    which is not a dependency."""
-    tri = triangles - point
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    la, lb, lc = (np.sqrt((v * v).sum(axis=1)) for v in (a, b, c))
-    det = (a * np.cross(b, c)).sum(axis=1)
-    div = (
-        la * lb * lc
-        + (a * b).sum(axis=1) * lc
-        + (a * c).sum(axis=1) * lb
-        + (b * c).sum(axis=1) * la
-    )
-    return float(abs(np.arctan2(det, div).sum()) / (2.0 * math.pi))
-
-
-def _pose(pos: ArrayLike, quat: ArrayLike) -> tuple[Vec, Vec]:
-    """(position, rotation matrix); the quaternion is normalised as scipy's from_quat does,
-    without scipy's ~10 µs construction (moving obstacles are moved every world step)."""
-    q = np.asarray(quat, dtype=float).reshape(4)
-    return np.asarray(pos, dtype=float).reshape(3).copy(), qt.matrix(qt.normalize(q))
+        local = qt.inv_transform(self._pos, self.quat, point)
+        return np.array(qt.rotate(self.quat, self.shape.normal(local)))
 
 
 # ----------------------------------------------------------------------------- results

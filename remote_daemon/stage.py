@@ -37,7 +37,7 @@ import numpy as np
 from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
 from remote_daemon.estimator import ObjectEstimator
-from remote_daemon.mismatch import CollisionShape, MismatchMapper, MismatchResult, Pose
+from remote_daemon.mismatch import MismatchMapper, MismatchResult, Pose
 from remote_daemon.monitor import MonitorResult, Obstacle, StateMonitor, StatusCode
 from remote_daemon.observer import Observation, Observer
 from remote_daemon.robot import MarkerContact, RobotDriver, RobotState, SimRobot
@@ -45,8 +45,9 @@ from remote_daemon.scene import Scene, SceneConfig
 from shared import quat as qt
 from shared.deadband import FORGET_NS
 from shared.eventlog import EventLog
+from shared.geometry import Shape, from_wire
 from shared.wire.kinematic import OperatorSample
-from shared.wire.messages import Primitive, TriangleMesh
+from shared.wire.messages import Geometry, Primitive
 
 MS = 1_000_000
 EVENT_ROWS = 32_768  # ≈ 130 s of 250 Hz control ticks
@@ -72,39 +73,17 @@ class SceneWorld:
         return np.asarray(pos), qt.matrix(quat), self._half
 
 
-def collision_shape(geometry: Any) -> CollisionShape | None:
-    """The mismatch algorithm's shape of a wire geometry (None for planes)."""
-    if isinstance(geometry, TriangleMesh):
-        return CollisionShape.mesh(
-            geometry.vertices_array().astype(float), geometry.indices_array()
-        )
-    g: Primitive = geometry
-    if g.shape == "box" and g.half_extents_m is not None:
-        return CollisionShape.box([2.0 * h for h in g.half_extents_m])
-    if g.shape == "sphere" and g.radius_m is not None:
-        return CollisionShape.sphere(g.radius_m)
-    if g.shape == "cylinder" and g.radius_m is not None and g.height_m is not None:
-        return CollisionShape.cylinder(g.radius_m, g.height_m)
-    if g.shape == "capsule" and g.radius_m is not None and g.height_m is not None:
-        return CollisionShape.capsule(g.radius_m, g.height_m)
-    return None
+def collision_shape(geometry: Geometry) -> Shape | None:
+    """The shape of a wire geometry for the mismatch algorithm and the monitor (None for a
+    plane: they measure bounded shapes only)."""
+    shape = from_wire(geometry)
+    return shape if shape.bounded else None
 
 
-def monitor_obstacle(name: str, geometry: Any) -> Obstacle | None:
-    if isinstance(geometry, TriangleMesh):
-        return Obstacle.mesh(
-            name, geometry.vertices_array().astype(float), geometry.indices_array()
-        )
-    g: Primitive = geometry
-    if g.shape == "box" and g.half_extents_m is not None:
-        return Obstacle.box(name, [2.0 * h for h in g.half_extents_m])
-    if g.shape == "sphere" and g.radius_m is not None:
-        return Obstacle.sphere(name, g.radius_m)
-    if g.shape == "cylinder" and g.radius_m is not None and g.height_m is not None:
-        return Obstacle.cylinder(name, g.radius_m, g.height_m)
-    if g.shape == "capsule" and g.radius_m is not None and g.height_m is not None:
-        return Obstacle.capsule(name, g.radius_m, g.height_m)
-    return None
+def monitor_obstacle(name: str, geometry: Geometry) -> Obstacle | None:
+    """The monitor's obstacle of a wire geometry, at the origin (None for a plane)."""
+    shape = collision_shape(geometry)
+    return None if shape is None else Obstacle(name, shape)
 
 
 @dataclass(frozen=True, slots=True)

@@ -14,7 +14,6 @@ from scipy.spatial.transform import Rotation
 
 from remote_daemon.mismatch import (
     XI_THRESHOLD,
-    CollisionShape,
     MismatchConfig,
     MismatchMapper,
     Pose,
@@ -22,13 +21,15 @@ from remote_daemon.mismatch import (
     blend_slope,
     relative_pose_mapping,
 )
+from shared.geometry import Box, Capsule, Cylinder, Mesh, Sphere
 
 BOARD = (0.30, 0.20, 0.01)
 IDENT = (0.0, 0.0, 0.0, 1.0)
+BOARD_SHAPE = Box([s / 2.0 for s in BOARD])
 
 
 def board_mapper(**cfg: object) -> MismatchMapper:
-    return MismatchMapper({1: CollisionShape.box(BOARD)}, MismatchConfig.model_validate(cfg))
+    return MismatchMapper({1: BOARD_SHAPE}, MismatchConfig.model_validate(cfg))
 
 
 def quat_about(axis: str, deg: float) -> tuple[float, float, float, float]:
@@ -155,7 +156,7 @@ def test_rotated_board_is_handled() -> None:
 
 
 def test_weights_of_several_objects() -> None:
-    shapes = {1: CollisionShape.sphere(0.01), 2: CollisionShape.sphere(0.01)}
+    shapes = {1: Sphere(0.01), 2: Sphere(0.01)}
     m = MismatchMapper(shapes)
     twin = {1: Pose((0.0, 0.0, 0.0)), 2: Pose((0.3, 0.0, 0.0))}
     real = {1: Pose((0.0, 0.0, 0.5)), 2: Pose((0.3, 0.0, -0.5))}  # huge mismatch: f ≈ 0
@@ -176,7 +177,7 @@ def test_weights_of_several_objects() -> None:
 
 
 def test_contact_object_takes_all_weight() -> None:
-    shapes = {1: CollisionShape.box(BOARD), 2: CollisionShape.sphere(0.02)}
+    shapes = {1: BOARD_SHAPE, 2: Sphere(0.02)}
     m = MismatchMapper(shapes)
     twin = {1: Pose((0.35, 0.0, 0.1)), 2: Pose((0.35, 0.15, 0.13))}
     real = {1: Pose((0.35, 0.01, 0.1)), 2: Pose((0.35, 0.25, 0.13))}
@@ -187,7 +188,7 @@ def test_contact_object_takes_all_weight() -> None:
 
 
 def test_objects_only_in_one_domain_are_skipped() -> None:
-    shapes = {1: CollisionShape.box(BOARD), 2: CollisionShape.sphere(0.02)}
+    shapes = {1: BOARD_SHAPE, 2: Sphere(0.02)}
     m = MismatchMapper(shapes)
     twin = {1: Pose((0.35, 0.0, 0.1)), 2: Pose((0.35, 0.0, 0.2)), 7: Pose((0.0, 0.0, 0.0))}
     real = {1: Pose((0.35, 0.01, 0.1)), 3: Pose((0.0, 0.0, 0.0))}
@@ -214,9 +215,9 @@ def test_switch_off_follows_operator() -> None:
 
 def test_no_nan_for_coincident_points_zero_mismatch_and_inside() -> None:
     shapes = {
-        1: CollisionShape.box(BOARD),
-        2: CollisionShape.sphere(0.05),
-        3: CollisionShape.cylinder(0.03, 0.1),
+        1: BOARD_SHAPE,
+        2: Sphere(0.05),
+        3: Cylinder(0.03, 0.1),
     }
     m = MismatchMapper(shapes, MismatchConfig(orientation=True))
     same = {1: Pose((0.0, 0.0, 0.0)), 2: Pose((0.0, 0.0, 0.0)), 3: Pose((0.0, 0.0, 0.0))}
@@ -235,7 +236,7 @@ def test_no_nan_for_coincident_points_zero_mismatch_and_inside() -> None:
 
 def test_mesh_objects_inside_and_outside() -> None:
     cube = trimesh.creation.box((0.1, 0.1, 0.1))
-    m = MismatchMapper({5: CollisionShape.mesh(cube.vertices, cube.faces)})
+    m = MismatchMapper({5: Mesh(cube.vertices, cube.faces)})
     twin = {5: Pose((0.5, 0.0, 0.0))}
     real = {5: Pose((0.5, 0.02, 0.0))}
     inside = m.target((0.52, 0.0, 0.01), IDENT, twin, real)
@@ -256,7 +257,7 @@ def test_never_nan_and_shift_bounded_by_mismatch(
     pe: tuple[float, float, float], dp: tuple[float, float, float], angle: float
 ) -> None:
     m = MismatchMapper(
-        {1: CollisionShape.box(BOARD), 2: CollisionShape.sphere(0.04)},
+        {1: BOARD_SHAPE, 2: Sphere(0.04)},
         MismatchConfig(orientation=True),
     )
     twin = {1: Pose((0.0, 0.0, 0.0)), 2: Pose((0.1, 0.1, 0.05))}
@@ -276,7 +277,7 @@ def test_never_nan_and_shift_bounded_by_mismatch(
 def test_many_objects_broad_phase_matches_exact_near_objects() -> None:
     rng = np.random.default_rng(3)
     n = 2000
-    shapes = {i: CollisionShape.sphere(0.01) for i in range(n)}
+    shapes = {i: Sphere(0.01) for i in range(n)}
     centres = rng.uniform(-2.0, 2.0, size=(n, 3))
     twin = {i: Pose(tuple(centres[i])) for i in range(n)}
     real = {i: Pose(tuple(centres[i] + [0.0, 0.002, 0.0])) for i in range(n)}
@@ -297,9 +298,7 @@ def test_primitive_closest_points_are_exact() -> None:
     """Closed-form closest points (FCL's GJK on a point sphere is only ≈1 µm accurate and its
     capsule query was seen to hang): a rotated, translated capsule and cylinder."""
     pose = Pose((0.2, -0.1, 0.3), quat_about("y", 90.0))  # local z → world x
-    m = MismatchMapper(
-        {1: CollisionShape.capsule(0.02, 0.10), 2: CollisionShape.cylinder(0.02, 0.10)}
-    )
+    m = MismatchMapper({1: Capsule(0.02, 0.10), 2: Cylinder(0.02, 0.10)})
     d, pt = m.closest_point(1, pose, (0.2 + 0.08, -0.1, 0.3))  # beyond the +x cap
     assert d == pytest.approx(0.08 - 0.07, abs=1e-12)
     assert np.allclose(pt, (0.27, -0.1, 0.3), atol=1e-12)

@@ -28,7 +28,8 @@ from remote_daemon.monitor import (
     th_dist,
 )
 from shared.config import validate
-from shared.errors import ConfigError
+from shared.errors import ConfigError, SceneError
+from shared.geometry import Box, Capsule, Cylinder, Mesh, Plane, Sphere
 
 V_MIN = 0.001
 
@@ -341,7 +342,7 @@ def test_obstacle_normals_from_geometry() -> None:
     box = Obstacle.box("b", (0.2, 0.4, 0.6), (1, 0, 0))
     np.testing.assert_allclose(box.normal_at([1.0, 0.0, 0.29]), [0, 0, 1])
     np.testing.assert_allclose(box.normal_at([0.91, 0.0, 0.0]), [-1, 0, 0])
-    sphere = Obstacle.sphere("s", 0.1, (0, 0, 0))
+    sphere = Obstacle("s", Sphere(0.1), (0, 0, 0))
     np.testing.assert_allclose(sphere.normal_at([0, 0.05, 0]), [0, 1, 0])
     assert box.contains([1.0, 0.1, 0.2]) and not box.contains([1.2, 0, 0])
 
@@ -543,10 +544,10 @@ def _mixed_scene() -> list[Obstacle]:
     return [
         Obstacle.box("table", (0.6, 0.8, 0.04), (0.45, 0.0, 0.08)),
         Obstacle.box("wall", (0.05, 1.0, 1.0), (-0.35, 0.0, 0.4), (0, 0, 0.2588, 0.9659)),
-        Obstacle.sphere("ball", 0.1, (0.3, 0.3, 0.45)),
-        Obstacle.capsule("pipe", 0.05, 0.3, (0.0, -0.4, 0.3), (0.3827, 0, 0, 0.9239)),
-        Obstacle.cylinder("post", 0.08, 0.4, (-0.3, 0.3, 0.2), (0, 0.2588, 0, 0.9659)),
-        Obstacle.mesh("rock", ico.vertices, ico.faces, (0.2, -0.2, 0.6)),
+        Obstacle("ball", Sphere(0.1), (0.3, 0.3, 0.45)),
+        Obstacle("pipe", Capsule(0.05, 0.3), (0.0, -0.4, 0.3), (0.3827, 0, 0, 0.9239)),
+        Obstacle("post", Cylinder(0.08, 0.4), (-0.3, 0.3, 0.2), (0, 0.2588, 0, 0.9659)),
+        Obstacle("rock", Mesh(ico.vertices, ico.faces), (0.2, -0.2, 0.6)),
     ]
 
 
@@ -647,7 +648,7 @@ def test_moving_an_obstacle_bumps_its_version_and_matches_scipy() -> None:
 
 def test_mesh_obstacle_normals_and_containment() -> None:
     cube = trimesh.creation.box((0.2, 0.2, 0.2))
-    mesh = Obstacle.mesh("cube", cube.vertices, cube.faces, (1.0, 0.0, 0.0))
+    mesh = Obstacle("cube", Mesh(cube.vertices, cube.faces), (1.0, 0.0, 0.0))
     assert mesh.contains([1.05, 0.05, -0.05]) and not mesh.contains([1.15, 0.0, 0.0])
     np.testing.assert_allclose(mesh.normal_at([1.09, 0.0, 0.0]), [1, 0, 0], atol=1e-12)
     np.testing.assert_allclose(mesh.normal_at([1.0, 0.0, -0.2]), [0, 0, -1], atol=1e-12)
@@ -714,3 +715,30 @@ def test_a_robot_holding_still_is_not_measured_again_until_the_scene_moves() -> 
     assert robot.queries == 2 and moved.min_distance_m == pytest.approx(0.04, abs=1e-6)
     m.update(at_distance(0.031), [-0.1, 0, 0, 0, 0, 0], 0.004)
     assert robot.queries == 3
+
+
+def test_obstacles_from_shapes_and_the_wire() -> None:
+    """An obstacle is any bounded shared.geometry shape placed in the world; the stage's
+    conversion from wire geometry is the same shapes (planes are not obstacles)."""
+    from remote_daemon.stage import collision_shape, monitor_obstacle
+    from shared.wire.messages import Primitive
+
+    tilted = (0.0, 0.0, math.sin(0.3), math.cos(0.3))
+    box = Obstacle("b", Box((0.1, 0.2, 0.3)), (1.0, 0.0, 0.0), tilted)
+    same = Obstacle.box("b", (0.2, 0.4, 0.6), (1.0, 0.0, 0.0), tilted)
+    for p in ([1.05, 0.1, 0.2], [1.3, 0.0, 0.0], [0.9, -0.15, 0.31]):
+        assert box.contains(p) == same.contains(p)
+        np.testing.assert_allclose(box.normal_at(p), same.normal_at(p), atol=1e-15)
+    wire = monitor_obstacle("w", Primitive.box(0.1, 0.2, 0.3))
+    assert wire is not None and isinstance(wire.shape, Box)
+    assert wire.shape.half_extents == (0.1, 0.2, 0.3) and wire.kind == "box"
+    assert isinstance(collision_shape(Primitive.capsule(0.05, 0.2)), Capsule)
+    assert collision_shape(Primitive.plane()) is None
+    assert monitor_obstacle("floor", Primitive.plane()) is None
+    with pytest.raises(SceneError, match="bounded"):
+        Obstacle("floor", Plane())
+    # moving bumps the version the monitor's caches key on, and renormalises the quaternion
+    v = box.version
+    box.move((0.0, 0.0, 0.0), (0.0, 0.0, 2.0, 0.0))
+    assert box.version == v + 1 and box.quat == (0.0, 0.0, 1.0, 0.0)
+    np.testing.assert_allclose(box.normal_at([0.0, 0.15, 0.0]), [0, 1, 0], atol=1e-12)
