@@ -9,7 +9,9 @@ God-object algorithm, once per tick (all geometry in plain float tuples, see fra
    O's frame, so it stays on the surface of a moving object (and moves with a model jump —
    which is why the model updater smooths).
 2. **Un-trap.** A free proxy that a moving object has swallowed is pushed out to the nearest
-   surface point (analytic for primitives, PyBullet closest points for meshes).
+   surface point (:meth:`shared.geometry.Shape.push_out` for primitives, PyBullet closest
+   points for meshes: the twin's PyBullet body is the mesh's convex hull, which the ray test
+   of step 3 meets too).
 3. **Move.** The proxy moves from where it is toward the device point with a continuous ray
    test (no pop-through at any speed: at 0.5 m/s a tick is 0.5 mm of ray). When blocked it
    stops ``surface_epsilon_m`` outside the surface and the remaining motion is projected onto
@@ -38,7 +40,8 @@ from operator_daemon.devices import DeviceState
 from operator_daemon.frames import Vec3, inverse_transform_point, quat_rotate, transform_point
 from operator_daemon.twin import Twin, TwinObject
 from shared.config import Frozen
-from shared.wire.messages import Primitive, TriangleMesh
+from shared.geometry import Shape, from_wire
+from shared.wire.messages import Geometry, TriangleMesh
 
 ZERO: Vec3 = (0.0, 0.0, 0.0)
 
@@ -117,107 +120,6 @@ def _norm(a: Vec3) -> float:
     return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
-def push_out_local(geometry: Primitive, q: Vec3) -> tuple[Vec3, Vec3] | None:
-    """If the object-frame point ``q`` is inside the primitive, the nearest surface point and
-    the outward normal there (object frame); None when outside."""
-    x, y, z = q
-    if geometry.shape == "box" and geometry.half_extents_m is not None:
-        hx, hy, hz = geometry.half_extents_m
-        dx, dy, dz = hx - abs(x), hy - abs(y), hz - abs(z)
-        if dx <= 0.0 or dy <= 0.0 or dz <= 0.0:
-            return None
-        if dz <= dx and dz <= dy:
-            s = 1.0 if z >= 0.0 else -1.0
-            return (x, y, s * hz), (0.0, 0.0, s)
-        if dx <= dy:
-            s = 1.0 if x >= 0.0 else -1.0
-            return (s * hx, y, z), (s, 0.0, 0.0)
-        s = 1.0 if y >= 0.0 else -1.0
-        return (x, s * hy, z), (0.0, s, 0.0)
-    if geometry.shape == "sphere" and geometry.radius_m is not None:
-        r = geometry.radius_m
-        d = _norm(q)
-        if d >= r:
-            return None
-        n = (0.0, 0.0, 1.0) if d < 1e-12 else (x / d, y / d, z / d)
-        return (n[0] * r, n[1] * r, n[2] * r), n
-    if geometry.shape == "plane":
-        return ((x, y, 0.0), (0.0, 0.0, 1.0)) if z < 0.0 else None
-    if geometry.radius_m is None or geometry.height_m is None:
-        return None
-    r, h2 = geometry.radius_m, 0.5 * geometry.height_m
-    if geometry.shape == "cylinder":
-        rho = math.hypot(x, y)
-        dr, dz = r - rho, h2 - abs(z)
-        if dr <= 0.0 or dz <= 0.0:
-            return None
-        if dz <= dr:
-            s = 1.0 if z >= 0.0 else -1.0
-            return (x, y, s * h2), (0.0, 0.0, s)
-        n = (1.0, 0.0, 0.0) if rho < 1e-12 else (x / rho, y / rho, 0.0)
-        return (n[0] * r, n[1] * r, z), n
-    # capsule: the segment z in [−h2, h2] swept by a sphere of radius r
-    cz = max(-h2, min(h2, z))
-    d = math.sqrt(x * x + y * y + (z - cz) ** 2)
-    if d >= r:
-        return None
-    n = ((0.0, 0.0, 1.0 if z >= 0 else -1.0)) if d < 1e-12 else (x / d, y / d, (z - cz) / d)
-    return (n[0] * r, n[1] * r, cz + n[2] * r), n
-
-
-def ray_local(geometry: Primitive, a: Vec3, b: Vec3) -> tuple[float, Vec3] | None:
-    """Exact first entry of the object-frame segment a→b into a box, sphere or plane:
-    (fraction, outward normal), or None. Other shapes: NotImplemented handled by the caller."""
-    dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    if geometry.shape == "box" and geometry.half_extents_m is not None:
-        t0, t1 = 0.0, 1.0
-        axis, sign = -1, 0.0
-        for i, (o, d, h) in enumerate(zip(a, (dx, dy, dz), geometry.half_extents_m, strict=True)):
-            if abs(d) < 1e-15:
-                if o < -h or o > h:
-                    return None
-                continue
-            ta, tb = (-h - o) / d, (h - o) / d
-            s = -1.0
-            if ta > tb:
-                ta, tb, s = tb, ta, 1.0
-            if ta > t0:
-                t0, axis, sign = ta, i, s
-            t1 = min(t1, tb)
-            if t0 > t1:
-                return None
-        if axis < 0:
-            return None  # starts inside (handled by the un-trap step)
-        n = [0.0, 0.0, 0.0]
-        n[axis] = sign
-        return t0, (n[0], n[1], n[2])
-    if geometry.shape == "sphere" and geometry.radius_m is not None:
-        r = geometry.radius_m
-        qa = dx * dx + dy * dy + dz * dz
-        if qa < 1e-30:
-            return None
-        qb = 2.0 * (a[0] * dx + a[1] * dy + a[2] * dz)
-        qc = a[0] * a[0] + a[1] * a[1] + a[2] * a[2] - r * r
-        if qc < 0.0:
-            return None  # starts inside
-        disc = qb * qb - 4.0 * qa * qc
-        if disc < 0.0:
-            return None
-        t = (-qb - math.sqrt(disc)) / (2.0 * qa)
-        if not 0.0 <= t <= 1.0:
-            return None
-        x, y, z = a[0] + t * dx, a[1] + t * dy, a[2] + t * dz
-        return t, (x / r, y / r, z / r)
-    if geometry.shape == "plane":
-        if a[2] < 0.0 or b[2] >= 0.0:
-            return None
-        return a[2] / (a[2] - b[2]), (0.0, 0.0, 1.0)
-    return None
-
-
-ANALYTIC = ("box", "sphere", "plane")
-
-
 class TwinRenderer(ForceSource):
     """God-object rendering against a :class:`~operator_daemon.twin.Twin` (module doc)."""
 
@@ -243,12 +145,25 @@ class TwinRenderer(ForceSource):
         self._last_proxy: Vec3 = ZERO
         self.rays = 0
         self.untraps = 0
+        # each primitive object's shared.geometry shape, with the wire geometry it was made of
+        self._shapes: dict[int, tuple[Geometry, Shape]] = {}
 
     def reset(self) -> None:
         self.proxy_m = None
         self._contact_obj = None
         self._last_ns = None
         self._generation = self.twin.generation
+        self._shapes.clear()
+
+    def _shape(self, obj: TwinObject) -> Shape:
+        """The geometry shape of a twin object, made once per geometry it carries."""
+        g = obj.geometry
+        cached = self._shapes.get(obj.object_id)
+        if cached is not None and cached[0] is g:
+            return cached[1]
+        shape = from_wire(g)
+        self._shapes[obj.object_id] = (g, shape)
+        return shape
 
     # -- step 2 --------------------------------------------------------------------------
 
@@ -273,7 +188,7 @@ class TwinRenderer(ForceSource):
                 normal = (-n_ba[0], -n_ba[1], -n_ba[2])
                 surface = (on_a[0], on_a[1], on_a[2])
             else:
-                found = push_out_local(g, inverse_transform_point(pose, proxy))
+                found = self._shape(obj).push_out(inverse_transform_point(pose, proxy))
                 if found is None:
                     continue
                 surface = transform_point(pose, found[0])
@@ -334,7 +249,8 @@ class TwinRenderer(ForceSource):
 
     def _raycast(self, a: Vec3, b: Vec3) -> tuple[TwinObject, float, Vec3] | None:
         """First surface on the segment a→b: (object, fraction, world normal). Boxes, spheres
-        and planes exactly in Python; other shapes with one PyBullet ray test."""
+        and planes exactly (:meth:`shared.geometry.Shape.ray`); other shapes with one PyBullet
+        ray test."""
         best: tuple[TwinObject, float, Vec3] | None = None
         need_bullet = False
         seg_len = math.dist(a, b)
@@ -345,11 +261,15 @@ class TwinRenderer(ForceSource):
                 and math.dist(a, obj.position_m) > obj.bound_radius_m + seg_len
             ):
                 continue
-            if isinstance(g, TriangleMesh) or g.shape not in ANALYTIC:
+            if isinstance(g, TriangleMesh):
+                need_bullet = True
+                continue
+            shape = self._shape(obj)
+            if not shape.exact_ray:
                 need_bullet = True
                 continue
             pose = obj.pose
-            hit = ray_local(g, inverse_transform_point(pose, a), inverse_transform_point(pose, b))
+            hit = shape.ray(inverse_transform_point(pose, a), inverse_transform_point(pose, b))
             if hit is not None and (best is None or hit[0] < best[1]):
                 best = (obj, hit[0], quat_rotate(pose[1], hit[1]))
         if need_bullet:
@@ -357,7 +277,7 @@ class TwinRenderer(ForceSource):
             o = self.twin.by_body.get(res[0])
             if o is not None and (best is None or res[2] < best[1]):
                 g = o.geometry
-                if isinstance(g, TriangleMesh) or g.shape not in ANALYTIC:
+                if isinstance(g, TriangleMesh) or not self._shape(o).exact_ray:
                     n = res[4]
                     best = (o, float(res[2]), (n[0], n[1], n[2]))
         return best
@@ -404,6 +324,7 @@ class TwinRenderer(ForceSource):
             if obj0 is not None and twin.objects.get(obj0.object_id) is not obj0:
                 self._contact_obj = None
             self._generation = twin.generation
+            self._shapes.clear()
         if self.proxy_m is None or not device.engaged:
             self.proxy_m = d
             self._contact_obj = None

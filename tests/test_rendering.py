@@ -8,10 +8,10 @@ import pytest
 
 from operator_daemon.devices import DeviceState
 from operator_daemon.frames import Vec3, quat_from_axis_angle
-from operator_daemon.rendering import NullForceSource, RenderingConfig, TwinRenderer, push_out_local
+from operator_daemon.rendering import NullForceSource, RenderingConfig, TwinRenderer
 from operator_daemon.twin import Twin
-from shared.wire.messages import Primitive
-from tests.twin_fakes import ball, board
+from shared.wire.messages import ObjectAdded, Primitive
+from tests.twin_fakes import IMP, ball, board
 
 MS = 1_000_000
 K = 1000.0
@@ -162,20 +162,18 @@ def test_force_cap_and_disengaged_and_null_source(twin: Twin) -> None:
     assert NullForceSource().render(off, 0).force_n == (0.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize(
-    ("geometry", "point", "surface", "normal"),
-    [
-        (Primitive.box(0.1, 0.2, 0.01), (0.05, 0.0, 0.008), (0.05, 0.0, 0.01), (0, 0, 1)),
-        (Primitive.sphere(0.1), (0.0, 0.05, 0.0), (0.0, 0.1, 0.0), (0, 1, 0)),
-        (Primitive.cylinder(0.05, 0.2), (0.04, 0.0, 0.0), (0.05, 0.0, 0.0), (1, 0, 0)),
-        (Primitive.capsule(0.05, 0.2), (0.0, 0.0, 0.14), (0.0, 0.0, 0.15), (0, 0, 1)),
-        (Primitive.plane(), (1.0, 2.0, -0.1), (1.0, 2.0, 0.0), (0, 0, 1)),
-    ],
-)
-def test_push_out_of_primitives(
-    geometry: Primitive, point: Vec3, surface: Vec3, normal: Vec3
-) -> None:
-    got = push_out_local(geometry, point)
-    assert got is not None
-    assert got[0] == pytest.approx(surface) and got[1] == pytest.approx(normal)
-    assert push_out_local(geometry, (5.0, 5.0, 5.0)) is None
+def test_a_changed_geometry_is_rendered_with_its_new_shape(twin: Twin) -> None:
+    """The renderer keeps each object's shared.geometry shape while its wire geometry stays
+    the same object, and makes it anew when a model update brings another geometry."""
+    r = _renderer(twin, damping_n_s_m=0.0)
+    r.render(_state((0.35, 0.0, SURFACE_Z + 0.001)), 0)
+    res = r.render(_state((0.35, 0.0, SURFACE_Z - 0.002)), MS)
+    assert res.contact is not None and res.proxy_m[2] == pytest.approx(SURFACE_Z, abs=1e-4)
+    box = Primitive.box(0.15, 0.10, 0.010)
+    thicker = ObjectAdded(1, 2, "whiteboard", box, IMP, (0.35, 0.0, 0.05), (0, 0, 0, 1.0), False)
+    twin.apply(thicker)  # the surface rises 5 mm: the device is now 7 mm deep
+    r.reset()
+    r.render(_state((0.35, 0.0, SURFACE_Z + 0.006)), 2 * MS)
+    res = r.render(_state((0.35, 0.0, SURFACE_Z - 0.002)), 3 * MS)
+    assert res.contact is not None and res.proxy_m[2] == pytest.approx(0.060, abs=1e-4)
+    assert res.force_n[2] == pytest.approx(K * 0.007, rel=0.01)
