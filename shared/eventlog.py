@@ -27,6 +27,14 @@ import numpy as np
 CHUNK = 128  # rows buffered before they are copied into the ring
 
 
+def wrap_int64(value: int) -> int:
+    """``value`` as the int64 with the same low 64 bits (a u64 above 2**63 - 1 reads as
+    negative). Wire fields are u64 (send times): a forged one must not take the ring, and
+    with it the daemon's tick, down with an OverflowError (``teleop-bench faults`` found
+    one: a mutated operator sample under the operator's own tag, released by the remote)."""
+    return ((value + 2**63) % 2**64) - 2**63
+
+
 class EventLog:
     def __init__(self, columns: int, capacity: int) -> None:
         if columns < 1 or capacity < 1:
@@ -47,7 +55,12 @@ class EventLog:
         pending = self._pending
         if not pending:
             return
-        block = np.asarray(pending, dtype=np.int64).reshape(-1, self._columns)
+        try:
+            block = np.asarray(pending, dtype=np.int64).reshape(-1, self._columns)
+        except OverflowError:
+            block = np.asarray(
+                [[wrap_int64(v) for v in row] for row in pending], dtype=np.int64
+            ).reshape(-1, self._columns)
         cap = len(self._rows)
         if len(block) > cap:
             block = block[-cap:]

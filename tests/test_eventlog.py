@@ -47,3 +47,15 @@ def test_int_ring_feeds_the_loop_a_summaries() -> None:
     assert loop_a_ms(ring)["loop_a_p50_ms"] == pytest.approx(1.0025, abs=1e-6)
     sample = loop_a_sample_ms(ring, 10)
     assert len(sample) == 10 and sample[0] == 1.002 and sample[-1] == 1.002999
+
+
+def test_event_log_takes_any_64_bit_value() -> None:
+    """A u64 wire field (a forged send time) above the int64 range is kept by its bits, not
+    raised as OverflowError in the daemon's tick (found by teleop-bench faults)."""
+    log = EventLog(2, 256)
+    for k in range(200):  # past one chunk copy
+        log.add(k, 2**64 - 1 if k == 3 else k)
+    log.add(2**63, -(2**63))
+    rows = log.rows()
+    assert rows[3].tolist() == [3, -1] and rows[-1].tolist() == [-(2**63), -(2**63)]
+    assert rows[4].tolist() == [4, 4] and log.total == 201
