@@ -33,13 +33,17 @@ slerp = qt.slerp
 
 
 def transform_point(pose: Pose, p: Vec3) -> Vec3:
-    """A point given in the frame ``pose`` expressed in the parent (world) frame."""
-    return qt.transform(pose[0], pose[1], p)
+    """A point given in the frame ``pose`` expressed in the parent (world) frame
+    (``shared.quat.transform`` on a pose tuple, one call fewer on the 1 kHz path)."""
+    r = quat_rotate(pose[1], p)
+    t = pose[0]
+    return (r[0] + t[0], r[1] + t[1], r[2] + t[2])
 
 
 def inverse_transform_point(pose: Pose, p: Vec3) -> Vec3:
-    """A world point expressed in the frame ``pose``."""
-    return qt.inv_transform(pose[0], pose[1], p)
+    """A world point expressed in the frame ``pose`` (``shared.quat.inv_transform``)."""
+    t, q = pose
+    return quat_rotate((-q[0], -q[1], -q[2], q[3]), (p[0] - t[0], p[1] - t[1], p[2] - t[2]))
 
 
 def compose(a: Pose, b: Pose) -> Pose:

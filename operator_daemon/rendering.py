@@ -156,7 +156,8 @@ class TwinRenderer(ForceSource):
         self._shapes.clear()
 
     def _shape(self, obj: TwinObject) -> Shape:
-        """The geometry shape of a twin object, made once per geometry it carries."""
+        """The geometry shape of a twin object, made once per geometry it carries (the loops
+        below read the cache themselves first: a call less per object and tick)."""
         g = obj.geometry
         cached = self._shapes.get(obj.object_id)
         if cached is not None and cached[0] is g:
@@ -168,6 +169,7 @@ class TwinRenderer(ForceSource):
     # -- step 2 --------------------------------------------------------------------------
 
     def _untrap(self, proxy: Vec3) -> tuple[Vec3, TwinObject | None, Vec3]:
+        shapes = self._shapes
         for obj in self.twin.objects.values():
             if math.dist(proxy, obj.position_m) > obj.bound_radius_m:
                 continue
@@ -188,7 +190,9 @@ class TwinRenderer(ForceSource):
                 normal = (-n_ba[0], -n_ba[1], -n_ba[2])
                 surface = (on_a[0], on_a[1], on_a[2])
             else:
-                found = self._shape(obj).push_out(inverse_transform_point(pose, proxy))
+                cached = shapes.get(obj.object_id)
+                shape = cached[1] if cached is not None and cached[0] is g else self._shape(obj)
+                found = shape.push_out(inverse_transform_point(pose, proxy))
                 if found is None:
                     continue
                 surface = transform_point(pose, found[0])
@@ -254,6 +258,7 @@ class TwinRenderer(ForceSource):
         best: tuple[TwinObject, float, Vec3] | None = None
         need_bullet = False
         seg_len = math.dist(a, b)
+        shapes = self._shapes
         for obj in self.twin.objects.values():
             g = obj.geometry
             if (
@@ -264,7 +269,8 @@ class TwinRenderer(ForceSource):
             if isinstance(g, TriangleMesh):
                 need_bullet = True
                 continue
-            shape = self._shape(obj)
+            cached = shapes.get(obj.object_id)
+            shape = cached[1] if cached is not None and cached[0] is g else self._shape(obj)
             if not shape.exact_ray:
                 need_bullet = True
                 continue

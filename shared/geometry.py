@@ -163,7 +163,7 @@ class _Faceted(Shape):
 class Box(_Faceted):
     """A box centred on the origin, with half extents ``half_extents_m`` along x, y, z."""
 
-    __slots__ = ("hx", "hy", "hz")
+    __slots__ = ("half_extents", "hx", "hy", "hz")
     kind = "box"
     exact_ray = True
 
@@ -171,12 +171,9 @@ class Box(_Faceted):
         if len(half_extents_m) != 3:
             raise SceneError(f"a box needs three half extents, got {tuple(half_extents_m)!r}")
         self.hx, self.hy, self.hz = (_positive(h, "box half extent") for h in half_extents_m)
+        self.half_extents: Vec3 = (self.hx, self.hy, self.hz)
         self.bound_center, self.bound_half, self.bound_inflate = _ZERO, self.half_extents, 0.0
         self.radius_m = math.sqrt(self.hx * self.hx + self.hy * self.hy + self.hz * self.hz)
-
-    @property
-    def half_extents(self) -> Vec3:
-        return (self.hx, self.hy, self.hz)
 
     def __repr__(self) -> str:
         return f"Box({self.half_extents!r})"
@@ -220,8 +217,7 @@ class Box(_Faceted):
         dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
         t0, t1 = 0.0, 1.0
         axis, sign = -1, 0.0
-        half = (self.hx, self.hy, self.hz)
-        for i, (o, d, h) in enumerate(zip(a, (dx, dy, dz), half, strict=True)):
+        for i, (o, d, h) in enumerate(zip(a, (dx, dy, dz), self.half_extents, strict=True)):
             if abs(d) < 1e-15:
                 if o < -h or o > h:
                     return None
