@@ -21,7 +21,8 @@ from remote_daemon.mismatch import (
     blend_slope,
     relative_pose_mapping,
 )
-from shared.geometry import Box, Capsule, Cylinder, Mesh, Sphere
+from shared.errors import SceneError
+from shared.geometry import Box, Capsule, Cylinder, Mesh, Plane, Sphere
 
 BOARD = (0.30, 0.20, 0.01)
 IDENT = (0.0, 0.0, 0.0, 1.0)
@@ -306,3 +307,14 @@ def test_primitive_closest_points_are_exact() -> None:
     assert d == pytest.approx(0.03, abs=1e-12)
     assert np.allclose(pt, (0.21, -0.1, 0.32), atol=1e-12)
     assert m.closest_point(2, pose, (0.2, -0.1, 0.3))[0] == 0.0  # inside
+
+
+def test_unbounded_shapes_are_refused_and_closest_points_are_world_points() -> None:
+    with pytest.raises(SceneError, match="bounded"):
+        MismatchMapper({1: Plane()})
+    m = MismatchMapper({1: BOARD_SHAPE})
+    pose = Pose((0.35, 0.0, 0.1), quat_about("z", 90.0))
+    d, pt = m.closest_point(1, pose, (0.35, 0.2, 0.1))  # along world y: the board's local x
+    assert d == pytest.approx(0.2 - BOARD[0] / 2, abs=1e-12)
+    np.testing.assert_allclose(pt, (0.35, BOARD[0] / 2, 0.1), atol=1e-12)
+    assert m.distance(1, pose, (0.35, 0.0, 0.1)) == 0.0
