@@ -72,9 +72,9 @@ def test_targets_use_the_paired_error_and_name_the_best_baseline_and_ratio() -> 
 
 def test_random_walk_board_needs_the_best_baseline_3x_worse_at_100_ms() -> None:
     ok = [row("algorithm", 1.0, "random-walk"), row("motion-law prediction", 3.1, "random-walk")]
-    assert check_targets(ok)[0].endswith("(≥ 3) → met")
+    assert check_targets(ok)[0].endswith("(≥ 3 at every seed) → met")
     close = [row("algorithm", 1.0, "random-walk"), row("motion-law prediction", 2.9, "random-walk")]
-    assert check_targets(close)[0].endswith("(≥ 3) → MISSED")
+    assert check_targets(close)[0].endswith("(≥ 3 at every seed) → MISSED")
 
 
 def test_lossy_rows_compare_with_the_same_board_and_noise() -> None:

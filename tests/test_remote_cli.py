@@ -147,8 +147,12 @@ def test_remote_process_serves_snapshot_and_publishes_kinematics(tmp_path: Path)
         snap = decode_message(replies[0][0])
         assert isinstance(snap, SceneSnapshot)
         assert {o.name for o in snap.objects} == {"table", "whiteboard"}
-        sample = decode_remote(kin[-1])
-        assert {o.object_id for o in sample.objects} == {1, 2}
+        # every object is in the samples (the static table at least every 100 ms, the
+        # moving board whenever the stage's estimate of it moved: shared.deadband)
+        samples = [decode_remote(k) for k in kin[-200:]]
+        assert {o.object_id for s in samples for o in s.objects} == {1, 2}
+        with_board = sum(2 in {o.object_id for o in s.objects} for s in samples)
+        assert with_board >= 0.9 * len(samples), (with_board, len(samples))
         assert child.wait(timeout_s=30) == 0
     data = json.loads(stats.read_text())
     assert data["counters"]["published"] > 1000 and data["counters"]["snapshots_served"] >= 1
