@@ -73,7 +73,10 @@ class PlausibilityGate:
         self._lo = config.workspace_min_m
         self._hi = config.workspace_max_m
         self._last: tuple[float, float, float] | None = None
-        self._objects: dict[int, tuple[float, float, float]] = {}
+        # per object: its last accepted position and that sample's send and arrival times
+        # (a sample may leave an unchanged object out: shared.deadband; its speed is judged
+        # over the time since it was last seen, not since the last sample)
+        self._objects: dict[int, tuple[float, float, float, int, int]] = {}
         self._last_send_ns = 0
         self._last_arrival_ns = 0
         self.rejected: dict[str, int] = {REASON_WORKSPACE: 0, REASON_SPEED: 0, REASON_FORCE: 0}
@@ -109,18 +112,26 @@ class PlausibilityGate:
         ):
             reason = REASON_FORCE
         elif self._last is not None:
+            vmax = self.config.max_speed_m_s
             dt_s = max(send_ns - self._last_send_ns, arrival_ns - self._last_arrival_ns) / 1e9
-            reach = self.config.max_speed_m_s * max(dt_s, 0.0) + 1e-6
-            if _dist(position_m, self._last) > reach or any(
-                _dist(p, self._objects[oid]) > reach for oid, p in objects if oid in self._objects
-            ):
+            if _dist(position_m, self._last) > vmax * max(dt_s, 0.0) + 1e-6:
                 reason = REASON_SPEED
+            else:
+                known = self._objects
+                for oid, p in objects:
+                    last = known.get(oid)
+                    if last is None:
+                        continue
+                    dt_o = max(send_ns - last[3], arrival_ns - last[4]) / 1e9
+                    if _dist(p, last) > vmax * max(dt_o, 0.0) + 1e-6:
+                        reason = REASON_SPEED
+                        break
         if reason is not None:
             self.rejected[reason] += 1
             return reason
         self._last = (float(position_m[0]), float(position_m[1]), float(position_m[2]))
         for oid, p in objects:
-            self._objects[oid] = (float(p[0]), float(p[1]), float(p[2]))
+            self._objects[oid] = (float(p[0]), float(p[1]), float(p[2]), send_ns, arrival_ns)
         self._last_send_ns = send_ns
         self._last_arrival_ns = arrival_ns
         return None

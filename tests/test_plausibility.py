@@ -111,3 +111,22 @@ def test_the_twin_never_takes_an_implausible_remote_sample() -> None:
         assert core.counters["implausible_dropped"] == 20
     finally:
         core.close()
+
+
+def test_an_object_a_sample_left_out_is_judged_over_the_time_since_it_was_seen() -> None:
+    """Samples carry an unchanged object only at its refresh (shared.deadband): a board
+    absent for 100 ms that moved 5 mm meanwhile (0.05 m/s) is plausible, though 5 mm in the
+    1 ms since the previous sample would not be; a 5 mm jump between consecutive samples
+    that both carry it still is implausible. (Judged against the previous sample, every
+    sample after such an absence was rejected, and the operator never followed again.)"""
+    from shared.plausibility import PlausibilityConfig, PlausibilityGate
+
+    gate = PlausibilityGate(PlausibilityConfig())
+    ms = 1_000_000
+    tool = (0.4, 0.0, 0.3)
+    assert gate.check(tool, 0, 0, objects=[(2, (0.5, 0.0, 0.05))]) is None
+    for k in range(1, 100):  # the board left out for 99 samples
+        assert gate.check(tool, k * ms, k * ms) is None
+    assert gate.check(tool, 100 * ms, 100 * ms, objects=[(2, (0.505, 0.0, 0.05))]) is None
+    reason = gate.check(tool, 101 * ms, 101 * ms, objects=[(2, (0.510, 0.0, 0.05))])
+    assert reason == "faster than max_speed_m_s"
