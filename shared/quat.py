@@ -133,13 +133,10 @@ def relative_rotvec(target: Floats, current: Floats) -> Vec3:
 
 
 def angle_between(a: Floats, b: Floats) -> float:
-    """The angle (rad, in [0, π]) of the rotation between two unit quaternions."""
-    d = abs(
-        float(a[0]) * float(b[0])
-        + float(a[1]) * float(b[1])
-        + float(a[2]) * float(b[2])
-        + float(a[3]) * float(b[3])
-    )
+    """The angle (rad, in [0, π]) of the rotation between two unit quaternions (no float()
+    conversions: the result is a plain float either way, and this runs per object per tick
+    in the operator's model updater)."""
+    d = abs(a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3])
     return 2.0 * math.acos(min(1.0, d))
 
 
@@ -157,9 +154,10 @@ def slerp(a: Floats, b: Floats, t: float) -> Quat:
     """Spherical interpolation from ``a`` (t = 0) to ``b`` (t = 1) along the short arc, as
     scipy's ``Slerp``; where the two rotations are within ~3.6° of each other (a·b > 0.9995)
     a normalised linear blend, within ~1e-6 rad of the true slerp, avoids the division by
-    a small sin θ."""
-    ax, ay, az, aw = float(a[0]), float(a[1]), float(a[2]), float(a[3])
-    bx, by, bz, bw = float(b[0]), float(b[1]), float(b[2]), float(b[3])
+    a small sin θ. Plain floats in, plain floats out (no conversions: it runs per object
+    per tick in the operator's model updater; numpy scalars in give numpy scalars out)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
     d = ax * bx + ay * by + az * bz + aw * bw
     if d < 0.0:
         bx, by, bz, bw = -bx, -by, -bz, -bw
