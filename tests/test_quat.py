@@ -132,6 +132,7 @@ def test_angle_between_and_relative_rotvec_match_scipy(
     a, b = _unit(a), _unit(b)
     rel = Rotation.from_quat(a) * Rotation.from_quat(b).inv()
     assert quat.angle_between(a, b) == pytest.approx(rel.magnitude(), abs=1e-6)
+    assert type(quat.angle_between(np.asarray(a), np.asarray(b))) is float
     rv = quat.relative_rotvec(a, b)
     if rel.magnitude() < math.pi - 1e-6:
         np.testing.assert_allclose(rv, rel.as_rotvec(), atol=1e-9)
