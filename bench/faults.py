@@ -414,8 +414,8 @@ class Fuzzer:
     """A third Zenoh peer (its own session) publishing garbage on every key of a session."""
 
     KINDS = ("random", "mutated", "replayed", "spoofed", "implausible")
-    FRESH_S = 0.2  # implausible operator samples are remade this often ...
-    FRESH_N = 200  # ... this many at a time (~40 µs each)
+    FRESH_S = 0.2  # implausible operator samples are remade at most this often ...
+    FRESH_N = 200  # ... this many at a time (~40 µs each), once as many were sent
 
     def __init__(
         self,
@@ -612,7 +612,9 @@ class Fuzzer:
         byte; a few snapshot queries with garbage payloads ride along (1 in 1000). An
         implausible operator sample is drawn instead from a small set remade every
         ``FRESH_S`` from the operator's latest sample (made in advance, its sequence
-        numbers would soon be behind the operator's and be refused as old)."""
+        numbers would soon be behind the operator's and be refused as old), and only once
+        as many were sent: remade by the clock alone, they took most of a starved harness's
+        CPU (3 % of a core at load 10) and the fuzz crawled."""
         pool = self.pool(min(pool_size, count))
         rng = self.rng
         t0 = time.monotonic()
@@ -623,14 +625,18 @@ class Fuzzer:
         op_key = self.keys.operator_kinematics
         fresh: list[bytes] = []
         fresh_t = -math.inf
+        fresh_sent = 0
         while st.sent < count and not (stop is not None and stop.is_set()):
             for _ in range(min(per_batch, count - st.sent)):
                 key, data, kind = pool[rng.randrange(len(pool))]
                 if kind == "implausible" and key == op_key:
-                    if time.monotonic() - fresh_t > self.FRESH_S:
+                    if not fresh or (
+                        fresh_sent >= self.FRESH_N and time.monotonic() - fresh_t > self.FRESH_S
+                    ):
                         fresh = [self._implausible(op_key) for _ in range(self.FRESH_N)]
-                        fresh_t = time.monotonic()
+                        fresh_t, fresh_sent = time.monotonic(), 0
                     data = fresh[rng.randrange(len(fresh))]
+                    fresh_sent += 1
                 elif data and rng.random() < 0.25:
                     i = rng.randrange(len(data))
                     data = data[:i] + bytes((rng.randrange(256),)) + data[i + 1 :]
