@@ -1,8 +1,9 @@
 """The operator's Rerun view hand-off: what the core gives an optional
 :class:`shared.viz.VizSink` (spec 01, loop D is the screen's budget, not this process's).
 
-Every ``viz_interval_ms`` the core hands it the twin poses, the device/proxy points and the
-force arrow (:meth:`OperatorView.frame`), scalars every fifth frame (100 ms at the default
+Every ``viz_interval_ms`` the core hands it the twin poses, the device point (green, labelled),
+the proxy (yellow) and the force arrow from the proxy (magenta, 2 cm per N; the sink's
+``MARKER_COLORS``) (:meth:`OperatorView.frame`), scalars every fifth frame (100 ms at the default
 20 ms), geometry when the twin's bodies change, ink and pen-up as they happen, alarm and
 monitor events and the overload figures of each Status the operator sends. The sink only
 stores them (slot stores, never blocking the tick); its own thread logs.
@@ -97,11 +98,13 @@ class OperatorView:
             self._bodies = bodies
         for o in twin.objects.values():
             viz.object_pose(DOMAIN, o.object_id, o.name, o.position_m, o.orientation_xyzw, now_ns)
-        pos = state.position_m
-        viz.point("operator/device", pos, now_ns)
-        viz.point("operator/proxy", result.proxy_m, now_ns, radius_m=0.004)
+        proxy = result.proxy_m
+        viz.point("operator/device", state.position_m, now_ns)
+        viz.point("operator/proxy", proxy, now_ns, radius_m=0.004)
+        # from the proxy, on the surface: from the device point, inside the board in contact,
+        # the board hid the arrow's foot
         k = FORCE_ARROW_M_PER_N
-        viz.arrow("operator/force", pos, (force[0] * k, force[1] * k, force[2] * k), now_ns)
+        viz.arrow("operator/force", proxy, (force[0] * k, force[1] * k, force[2] * k), now_ns)
         if ticks % self._scalars_every != 0:
             return
         c = self._counters

@@ -157,14 +157,9 @@ class RemoteCore:
         self._deadband = ObjectDeadband()
         self.ink = InkRecorder()
         self.viz = viz if viz is not None and viz.enabled else None
-        if self._viz_arm is None and self.viz is not None:
-            # the stage runs in its own process: an arm model here, for the view only (built
-            # now: loading it takes ~100 ms, far too long for a tick)
-            rc = cfg.robot
-            self._viz_arm = ArmKinematics(
-                rc.urdf, rc.marker.length_m, tool_radius_m=rc.marker.radius_m
-            )
-            self._own_viz_arm = True
+        if self.viz is not None:
+            # the view draws the arm from its URDF; each frame hands it the joint positions
+            self.viz.robot_model(DOMAIN, cfg.robot.urdf)
         self._viz_pen_down = False
         self.period_stats: PeriodStats | None = None  # set by the shell
         self.epoch = cfg.epoch if cfg.epoch is not None else secrets.randbits(62)
@@ -643,10 +638,7 @@ class RemoteCore:
         viz = self.viz
         assert viz is not None
         st = self.stage.state()
-        arm = self._viz_arm
-        assert arm is not None
-        links = arm.link_positions(st.q, arm.moving_links)
-        viz.robot(DOMAIN, [(0.0, 0.0, 0.0), *links, tuple(st.tool_position_m)], now_ns)  # type: ignore[list-item]
+        viz.robot(DOMAIN, st.q, now_ns)  # the worker poses the URDF's joints
         viz.point("remote/tool", st.tool_position_m, now_ns)
         viz.arrow("remote/force", st.tool_position_m, tuple(0.02 * f for f in st.force_n), now_ns)  # type: ignore[arg-type]
         viz.scalar("remote/force_n", math.sqrt(sum(f * f for f in st.force_n)), now_ns)

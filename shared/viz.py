@@ -12,9 +12,15 @@ Entity layout (``<d>`` is the domain, ``operator`` or ``remote``)::
     <d>/objects/<id>/geometry   Boxes3D / Ellipsoids3D / Capsules3D / Cylinders3D / Mesh3D
     <d>/objects/<id>/ink/<k>    the ink trail, in the object's (board's) frame, in chunks
     <d>/ink/<k>                 ink in the world frame (no object given)
-    <d>/robot                   the arm as a line strip through its link origins
-    <path>                      free points and arrows: ``operator/device``,
-                                ``operator/proxy``, ``operator/force``, ``remote/tool``, …
+    <d>/robot/…                 the arm drawn from its URDF (Rerun's URDF support,
+                                :meth:`VizSink.robot_model`: the links' visual meshes and
+                                the fixed joints once, static); per frame only the moving
+                                joints' transforms (``<d>/robot/joint_transforms``, named
+                                transform frames ``<d>/<link>``) from the joint positions
+    <path>                      free points and arrows, each in a colour of its own
+                                (:data:`MARKER_COLORS`): ``operator/device``,
+                                ``operator/proxy``, ``operator/force``, ``remote/tool``,
+                                ``remote/force``
     plots/<name>                time series: ``plots/operator/rtt_ms``, …
     events/<d>                  text log: monitor interventions, session events
 
@@ -36,10 +42,15 @@ when the pipe closes because the daemon died), so a saved ``.rrd`` is complete. 
 ``mode = "none"`` every method returns at its first line and no thread, process or Rerun
 import happens.
 
-Time. Every item carries the caller's ``now_ns``; it is logged on the ``time`` timeline as a
-timestamp ``now_ns + wall_offset_ns``. The shells pass nothing and get the offset between the
-wall clock and the monotonic clock (so two machines' logs line up to NTP accuracy); simulated
-runs pass ``wall_offset_ns=0``.
+Time. Every item carries the caller's ``now_ns`` and is logged on the ``session`` timeline
+(:data:`SESSION_TIMELINE`, the viewer's default): seconds since the session started. The shells
+pass no clock arguments: the sink measures the offset between the wall clock and the monotonic
+clock, takes its own start as the session's, and also logs every item on the ``wall_time``
+timeline (:data:`WALL_TIMELINE`, a wall-clock timestamp ``now_ns + wall_offset_ns``), on which
+the two daemons' items line up to NTP accuracy even though each counts its session seconds from
+its own start. Simulated runs pass ``wall_offset_ns`` (their clocks are no wall clock: no
+``wall_time``) and their session starts at ``now_ns + wall_offset_ns = 0`` unless
+``session_start_ns`` says otherwise.
 """
 
 from __future__ import annotations
@@ -74,7 +85,8 @@ Quat = tuple[float, float, float, float]  # (x, y, z, w) as PyBullet
 
 APPLICATION_ID = "teleop"
 DOMAINS: tuple[str, ...] = ("operator", "remote")
-TIMELINE = "time"
+SESSION_TIMELINE = "session"  # duration: seconds since the session started
+WALL_TIMELINE = "wall_time"  # timestamp: the wall clock (live daemons only)
 _NAMESPACE = uuid.UUID("5b1d3c1e-7d52-4c54-9a43-1f6f0b0e7e11")
 
 _COLORS: dict[str, tuple[int, int, int, int]] = {
@@ -85,6 +97,16 @@ _INK_COLORS: dict[str, tuple[int, int, int, int]] = {
     "operator": (20, 60, 220, 255),
     "remote": (200, 20, 20, 255),
 }
+# the free points and arrows by their last path component: colours neither domain's objects
+# use, so the device point, the proxy and the force stand out on a board of the domain colour
+MARKER_COLORS: dict[str, tuple[int, int, int, int]] = {
+    "device": (30, 200, 60, 255),  # green: where the operator's hand is
+    "proxy": (250, 210, 0, 255),  # yellow: the proxy held on the surface
+    "tool": (30, 200, 60, 255),  # green: the robot's marker tip
+    "force": (230, 30, 160, 255),  # magenta: the force arrow
+}
+MARKER_LABELS = frozenset({"device", "tool"})  # points drawn with their name
+_ARROW_RADIUS_M = 0.002
 
 
 _INK_SPACING_M = 0.0005  # ink points closer than this to the previous one are not logged
@@ -142,6 +164,7 @@ class VizConfig(Frozen):
 
 # slot kinds
 _POSE, _POINT, _ARROW, _ROBOT, _SCALAR = "pose", "point", "arrow", "robot", "scalar"
+ROBOT_MODEL = "robot_model"  # queued: a URDF to draw the robot from
 
 FRAME_HEADER = struct.Struct("<I")  # the byte length of each pickled message to the worker
 _BATCH_MAX_QUEUED = 1024  # queued items per batch: bounds one pickling's hold on the GIL
@@ -365,6 +388,7 @@ class VizSink:
         session: str,
         *,
         wall_offset_ns: int | None = None,
+        session_start_ns: int | None = None,
         recording_name: str | None = None,
     ) -> None:
         self.config = config
@@ -386,9 +410,16 @@ class VizSink:
         self._closed = False
         if not self.enabled:
             return
+        # the session timeline's zero and the wall-clock timeline (module doc, Time)
+        self._wall_clock = wall_offset_ns is None
         if wall_offset_ns is None:
             wall_offset_ns = time.time_ns() - time.monotonic_ns()
+            if session_start_ns is None:
+                session_start_ns = time.monotonic_ns()
         self._wall_offset_ns = wall_offset_ns
+        self._session_zero_ns = (
+            session_start_ns + wall_offset_ns if session_start_ns is not None else 0
+        )
         self._link = self._start_worker(recording_name)
         atexit.register(self.close)  # an unclosed sink still ends its .rrd cleanly
         self._thread = threading.Thread(target=self._run, name="viz-send", daemon=True)
@@ -407,6 +438,8 @@ class VizSink:
                 self.session,
                 recording_name,
                 self._wall_offset_ns,
+                self._session_zero_ns,
+                self._wall_clock,
             )
         )
         link.writer.flush(deadline_s)
@@ -479,11 +512,23 @@ class VizSink:
             return
         self._slots[(_ARROW, path)] = (now_ns, origin, vector)
 
-    def robot(self, domain: str, link_positions: Sequence[Vec3], now_ns: int) -> None:
-        """The arm drawn as a line strip through its link origins (base first, tool last)."""
+    def robot_model(self, domain: str, urdf: str | Path) -> None:
+        """Draw ``domain``'s robot from the URDF ``urdf`` (a path, or one relative to
+        ``pybullet_data`` as :class:`remote_daemon.arm.ArmKinematics` takes it): the worker
+        logs its visual meshes and fixed joints once, as static data. Call once, before
+        :meth:`robot`; a file the worker cannot load is its error (``error``)."""
         if not self.enabled:
             return
-        self._slots[(_ROBOT, f"{domain}/robot")] = (now_ns, tuple(link_positions))
+        self._put((ROBOT_MODEL, 0, f"{domain}/robot", str(urdf)))
+
+    def robot(self, domain: str, joint_positions: Sequence[float] | Any, now_ns: int) -> None:
+        """The robot of :meth:`robot_model` at ``joint_positions`` (radians / metres, one per
+        movable joint in the URDF's depth-first order, PyBullet's joint order; a list or a
+        1-D numpy array). Latest value wins; the worker turns it into joint transforms."""
+        if not self.enabled:
+            return
+        values = joint_positions.tolist() if hasattr(joint_positions, "tolist") else joint_positions
+        self._slots[(_ROBOT, f"{domain}/robot")] = (now_ns, values)
 
     def ink(self, domain: str, pos: Vec3, now_ns: int, object_id: int | None = None) -> None:
         """One ink point, in the frame of ``object_id`` (the board) or the world."""
@@ -594,8 +639,6 @@ class VizSink:
             if sent.get(key) is value or (key[0] == _SCALAR and not scalars):
                 continue
             sent[key] = value
-            if key[0] == _ROBOT:  # link origins come as numpy scalars: 3x slower to pickle
-                value = (value[0], tuple((float(p[0]), float(p[1]), float(p[2])) for p in value[1]))
             slots.append((key[0], key[1], value))
         queue = self._queue
         queued = [queue.popleft() for _ in range(min(len(queue), _BATCH_MAX_QUEUED))]
@@ -726,7 +769,8 @@ def geometry_kind(geometry: Any) -> str | None:
 
 
 def default_blueprint() -> Any:
-    """Two 3D views side by side (operator | remote) over the time-series panels."""
+    """Two 3D views side by side (operator | remote) over the time-series panels, on the
+    session timeline."""
     import rerun.blueprint as rrb
 
     def spatial(domain: str) -> Any:
@@ -749,5 +793,6 @@ def default_blueprint() -> Any:
             ),
             row_shares=[3, 1],
         ),
+        rrb.TimePanel(timeline=SESSION_TIMELINE, state="collapsed"),
         collapse_panels=True,
     )

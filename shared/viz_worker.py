@@ -6,12 +6,13 @@ batches, pyarrow) never holds the GIL of a daemon's 1 kHz loop or of its Zenoh c
 
 Protocol. stdin carries length-prefixed pickled tuples (:data:`shared.viz.FRAME_HEADER`):
 
-- ``("open", config, session, recording_name, wall_offset_ns)`` first (``config`` is
-  ``VizConfig.model_dump(mode="json")``); the worker opens the recording and reports
-  ``{"ready": true}`` or ``{"error": ..., "type": ...}`` (and exits);
+- ``("open", config, session, recording_name, wall_offset_ns, session_zero_ns, wall_clock)``
+  first (``config`` is ``VizConfig.model_dump(mode="json")``; the clock arguments as in
+  :class:`RecordingWriter`); the worker opens the recording and reports ``{"ready": true}`` or
+  ``{"error": ..., "type": ...}`` (and exits);
 - ``("batch", slots, queued)``, one per pass of the sink: ``slots`` the ``(kind, path, value)``
-  latest values that changed, ``queued`` the geometry / clear / ink / pen-up / event tuples, in
-  order (see :meth:`RecordingWriter.apply`);
+  latest values that changed, ``queued`` the robot-model / geometry / clear / ink / pen-up /
+  event tuples, in order (see :meth:`RecordingWriter.apply`);
 - ``("close", timeout_s)``: flush and disconnect, report, exit.
 
 End of file without ``close`` (the daemon died) also flushes and exits, so a saved ``.rrd``
@@ -34,11 +35,13 @@ import pickle
 import signal
 import sys
 import time
+from pathlib import Path
 from typing import IO, Any
 
 from shared.errors import ConfigError
 from shared.viz import (
     _ARROW,
+    _ARROW_RADIUS_M,
     _COLORS,
     _INK_COLORS,
     _INK_SPACING_M,
@@ -48,7 +51,11 @@ from shared.viz import (
     _SCALAR,
     APPLICATION_ID,
     FRAME_HEADER,
-    TIMELINE,
+    MARKER_COLORS,
+    MARKER_LABELS,
+    ROBOT_MODEL,
+    SESSION_TIMELINE,
+    WALL_TIMELINE,
     VizConfig,
     _dist2,
     default_blueprint,
@@ -92,23 +99,144 @@ class FrameReader:
         return message
 
 
-class RecordingWriter:
-    """Applies the sink's batches to one Rerun recording stream (ink chunking, labels)."""
+def urdf_file(urdf: str) -> Path:
+    """The URDF file ``urdf`` names: a path (absolute or from the working directory, which the
+    daemon's worker shares) or one inside ``pybullet_data``, as PyBullet's ``loadURDF`` looks it
+    up. ConfigError if neither exists."""
+    path = Path(urdf)
+    if path.is_file():
+        return path.resolve()
+    try:
+        import pybullet_data
+    except ImportError:  # the operator side need not have it; only the robot's URDF does
+        pybullet_data = None
+    if pybullet_data is not None and not path.is_absolute():
+        bundled = Path(pybullet_data.getDataPath()) / path
+        if bundled.is_file():
+            return bundled
+    raise ConfigError(
+        f"robot urdf = {urdf!r}: no such file (looked in the working directory and pybullet_data)"
+    )
 
-    def __init__(self, rec: Any, config: VizConfig, wall_offset_ns: int) -> None:
+
+def movable_joints(tree: Any) -> list[Any]:
+    """The joints of a ``rerun.urdf.UrdfTree`` that take a value, depth first from the root
+    link in the URDF's order: how PyBullet numbers a URDF's joints, so the robot's joint
+    vector ``q`` maps onto them one by one (checked in tests/test_viz.py)."""
+    children: dict[str, list[Any]] = {}
+    for joint in tree.joints():
+        children.setdefault(joint.parent_link, []).append(joint)
+    order: list[Any] = []
+    stack = list(reversed(children.get(tree.root_link().name, [])))
+    while stack:  # pre-order: a joint, then everything below it, then its next sibling
+        joint = stack.pop()
+        if joint.num_values == 1:
+            order.append(joint)
+        stack.extend(reversed(children.get(joint.child_link, [])))
+    return order
+
+
+class _Robot:
+    """One domain's robot drawn from its URDF: the model logged once (static), then per frame
+    one transform per movable joint, all on one entity (named frames ``<domain>/<link>``)."""
+
+    def __init__(self, rec: Any, path: str, urdf: str) -> None:
+        import rerun as rr
+        import rerun.urdf as rru
+
+        domain = path.split("/", 1)[0]
+        file = urdf_file(urdf)
+        # package:// mesh URIs: Rerun resolves them through ROS_PACKAGE_PATH; a package next to
+        # the URDF or one or two levels up is how URDFs are laid out (pybullet_data's xArm:
+        # xarm/xarm6_robot.urdf, meshes in xarm/xarm_description/)
+        roots = [str(p) for p in (file.parent, file.parent.parent, file.parent.parent.parent)]
+        known = os.environ.get("ROS_PACKAGE_PATH")
+        os.environ["ROS_PACKAGE_PATH"] = os.pathsep.join([*roots, *([known] if known else [])])
+        try:
+            tree = rru.UrdfTree.from_file_path(
+                file,
+                entity_path_prefix=path,
+                frame_prefix=f"{domain}/",
+                static_transform_entity_path=f"{path}/tf_static",
+            )
+        except RuntimeError as err:  # Rerun's loader: the file does not parse as a URDF
+            raise ConfigError(f"robot urdf = {urdf!r}: Rerun cannot load it: {err}") from None
+        # the visual meshes and the fixed joints, not the collision meshes (drawn in the same
+        # place they would flicker through the visual ones)
+        model = tree.stream()
+        links = [tree.root_link().name, *(joint.child_link for joint in tree.joints())]
+        collision = {
+            p.split("/collision_geometries/", 1)[0]
+            for link in links
+            for p in tree.get_collision_geometry_paths(link)
+        }
+        if collision:
+            model = model.drop(content=[f"{p}/collision_geometries/**" for p in collision])
+        rec.send_chunks(model)
+        # the URDF's root frame sits at the robot entity (the arm's base is the world origin)
+        rec.log(
+            f"{path}/root",
+            rr.Transform3D(
+                parent_frame=f"tf#/{path}", child_frame=f"{domain}/{tree.root_link().name}"
+            ),
+            static=True,
+        )
+        self.joints = movable_joints(tree)
+        self.entity = f"{path}/joint_transforms"
+        self._last_q: list[float] | None = None
+
+    def log(self, rec: Any, q: list[float]) -> bool:
+        """One frame: the transform of each movable joint at its value in ``q`` (the
+        measured joint vector; not clamped to the URDF's limits). A robot that has not moved
+        since the last frame logs nothing (its transforms hold). True if it logged."""
+        if q == self._last_q:
+            return False
+        self._last_q = q
+        entity = self.entity
+        for joint, value in zip(self.joints, q, strict=False):
+            rec.log(entity, joint.compute_transform(value, clamp=False))
+        return True
+
+
+class RecordingWriter:
+    """Applies the sink's batches to one Rerun recording stream (ink chunking, labels, robots).
+
+    Time: ``now_ns + wall_offset_ns`` is the caller's clock mapped onto the wall clock (or the
+    simulated clock's zero); the session timeline counts seconds from ``session_zero_ns`` on
+    that clock, and ``wall_clock`` adds the wall-clock timeline (live daemons).
+    """
+
+    def __init__(
+        self,
+        rec: Any,
+        config: VizConfig,
+        wall_offset_ns: int,
+        session_zero_ns: int = 0,
+        wall_clock: bool = False,
+    ) -> None:
         self._rec = rec
         self.config = config
         self._wall_offset_ns = wall_offset_ns
+        self._session_zero_ns = session_zero_ns
+        self._wall_clock = wall_clock
         self.logged = 0
         self._ink: dict[InkKey, list[Any]] = {}
         self._chunk_index: dict[InkKey, int] = {}
         self._names: dict[str, str] = {}
+        self._robots: dict[str, _Robot] = {}
 
     @classmethod
     def open(
-        cls, config: VizConfig, session: str, name: str | None, wall_offset_ns: int
+        cls,
+        config: VizConfig,
+        session: str,
+        name: str | None,
+        wall_offset_ns: int,
+        session_zero_ns: int = 0,
+        wall_clock: bool = False,
     ) -> RecordingWriter:
-        return cls(_open_recording(config, session, name), config, wall_offset_ns)
+        rec = _open_recording(config, session, name)
+        return cls(rec, config, wall_offset_ns, session_zero_ns, wall_clock)
 
     def close(self, timeout_s: float) -> None:
         self._rec.flush(timeout_sec=timeout_s)
@@ -117,7 +245,12 @@ class RecordingWriter:
     def apply(self, slots: list[tuple[str, str, tuple[Any, ...]]], queued: list[Any]) -> None:
         """One pass of the sink: the changed latest values, then the queued items in order;
         the ink trails that grew are logged once at the end (a chunk is closed every
-        ``ink_chunk_points`` points and at each pen-up)."""
+        ``ink_chunk_points`` points and at each pen-up). Robot models go first: they are
+        static, and the same batch's joint positions need them."""
+        for item in queued:
+            if item[0] == ROBOT_MODEL and item[2] not in self._robots:
+                self._robots[item[2]] = _Robot(self._rec, item[2], item[3])
+                self.logged += 1
         for kind, path, value in slots:
             self._log_slot(kind, path, value)
         dirty_ink: set[InkKey] = set()
@@ -144,13 +277,16 @@ class RecordingWriter:
                     self._log_ink(ink_key, now_ns)
                     self._next_chunk(ink_key, keep_last=False)
                 dirty_ink.discard(ink_key)
-            else:
+            elif kind != ROBOT_MODEL:
                 self._log_queued(item)
         for ink_key in dirty_ink:
             self._log_ink(ink_key, latest_ink_ns[ink_key])
 
     def _time(self, now_ns: int) -> None:
-        self._rec.set_time(TIMELINE, timestamp=(now_ns + self._wall_offset_ns) * 1e-9)
+        t_ns = now_ns + self._wall_offset_ns
+        self._rec.set_time(SESSION_TIMELINE, duration=(t_ns - self._session_zero_ns) * 1e-9)
+        if self._wall_clock:
+            self._rec.set_time(WALL_TIMELINE, timestamp=t_ns * 1e-9)
 
     def _log_slot(self, kind: str, path: str, value: tuple[Any, ...]) -> None:
         import rerun as rr
@@ -167,14 +303,23 @@ class RecordingWriter:
                 rec.log(f"{path}/label", rr.Points3D([(0, 0, 0)], radii=0.001, labels=[name]))
         elif kind == _POINT:
             _, pos, radius = value
-            rec.log(path, rr.Points3D([pos], radii=radius, colors=[color]))
+            name = path.rsplit("/", 1)[-1]
+            labels = [name] if name in MARKER_LABELS else None
+            color = MARKER_COLORS.get(name, color)
+            rec.log(path, rr.Points3D([pos], radii=radius, colors=[color], labels=labels))
         elif kind == _ARROW:
             _, origin, vector = value
-            rec.log(path, rr.Arrows3D(origins=[origin], vectors=[vector], colors=[color]))
+            color = MARKER_COLORS.get(path.rsplit("/", 1)[-1], color)
+            rec.log(
+                path,
+                rr.Arrows3D(
+                    origins=[origin], vectors=[vector], colors=[color], radii=_ARROW_RADIUS_M
+                ),
+            )
         elif kind == _ROBOT:
-            _, links = value
-            rec.log(path, rr.LineStrips3D([links], radii=0.012, colors=[color]))
-            rec.log(f"{path}/joints", rr.Points3D(links, radii=0.02, colors=[(60, 60, 60, 255)]))
+            robot = self._robots.get(path)
+            if robot is None or not robot.log(rec, value[1]):  # no model, or it held still
+                return
         elif kind == _SCALAR:
             rec.log(scalar_path(path), rr.Scalars(float(value[1])))
         self.logged += 1
@@ -253,10 +398,12 @@ def serve(in_fd: int, out: IO[str]) -> int:
     first = reader.read()
     if first is None:
         return 0  # the sink went away before asking for anything
-    _, config_fields, session, name, wall_offset_ns = first
+    _, config_fields, session, name, wall_offset_ns, session_zero_ns, wall_clock = first
     try:
         config = VizConfig.model_validate(config_fields)
-        writer = RecordingWriter.open(config, session, name, wall_offset_ns)
+        writer = RecordingWriter.open(
+            config, session, name, wall_offset_ns, session_zero_ns, wall_clock
+        )
     except Exception as err:  # reported to the sink, which raises it in the daemon
         _report(out, type=type(err).__name__, error=str(err))
         return 1

@@ -497,3 +497,27 @@ def test_a_model_message_no_snapshot_can_close_starts_no_request_storm() -> None
         assert core.counters["gaps_dropped"] == 2
     finally:
         core.close()
+
+
+def test_the_views_force_arrow_starts_at_the_proxy_on_the_surface() -> None:
+    """operator_daemon.vizout: the device point, the proxy and the force arrow each frame; the
+    arrow from the proxy (from the device point, inside the board in contact, it was hidden)."""
+    net = MemoryNetwork()
+    remote = FakeRemote(net.node("remote"), SESSION, [board(version=3)])
+    config = validate(
+        OperatorConfig, {"session": SESSION, "jitter": {"mode": "fixed", "fixed_delay_ms": 2.0}}
+    )
+    viz = RecordingViz()
+    core = OperatorCore(config, net.node("operator"), viz=viz)  # type: ignore[arg-type]
+    try:
+        remote.start(epoch=1)
+        _run(net, remote, core, 0, 3000)
+    finally:
+        core.close()
+    markers = [c[1] for c in viz.calls if c[0] in ("point", "arrow")]
+    proxies = [args[1] for args in markers if args[0] == "operator/proxy"]
+    arrows = [args for args in markers if args[0] == "operator/force"]
+    devices = [args[1] for args in markers if args[0] == "operator/device"]
+    assert len(proxies) == len(arrows) == len(devices) > 100
+    assert all(arrow[1] == proxy for arrow, proxy in zip(arrows, proxies, strict=True))
+    assert any(math.hypot(*arrow[2]) > 0 for arrow in arrows)  # it touched the board

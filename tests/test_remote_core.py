@@ -304,3 +304,38 @@ def test_static_monitor_obstacles_sit_where_the_scene_puts_them() -> None:
         assert not np.allclose(obs.pos, 0.0)
     assert core._obstacles, "the default scene has a table obstacle"
     core.close()
+
+
+class _ViewCalls:
+    """Records the VizSink calls the core makes (unit-layer fake of shared.viz.VizSink)."""
+
+    enabled = True
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, tuple[object, ...]]] = []
+
+    def __getattr__(self, name: str) -> object:
+        return lambda *args, **kwargs: self.calls.append((name, args))
+
+    def of(self, name: str) -> list[tuple[object, ...]]:
+        return [args for kind, args in self.calls if kind == name]
+
+
+def test_the_view_gets_the_urdf_once_and_the_joint_positions_each_frame() -> None:
+    """The robot is drawn from its URDF by the Rerun worker: the core names the URDF once and
+    each frame hands over the stage's measured joint vector, no forward kinematics."""
+    view = _ViewCalls()
+    cfg = RemoteConfig.model_validate({"session": SESSION, "epoch": 42})
+    core = RemoteCore(cfg, network(0.0).node("remote"), viz=view)  # type: ignore[arg-type]
+    try:
+        for k in range(200):
+            core.tick(k * MS + OFFSET_NS)
+        assert view.of("robot_model") == [("remote", cfg.robot.urdf)]
+        frames = view.of("robot")
+        assert len(frames) == 200 // round(cfg.viz_interval_ms)
+        domain, q, _ = frames[-1]
+        assert domain == "remote"
+        assert np.array_equal(q, core.stage.state().q) and len(q) == 6  # type: ignore[arg-type]
+        assert len(view.of("point")) == len(frames)  # the tool
+    finally:
+        core.close()

@@ -1,5 +1,6 @@
-"""shared.viz: config validation, the session's recording id, the no-op sink, a saved .rrd, and
-the Rerun worker process (started, stopped, never Rerun in the caller, stalls and drops)."""
+"""shared.viz: config validation, the session's recording id, the no-op sink, a saved .rrd, the
+Rerun worker process (started, stopped, never Rerun in the caller, stalls and drops), and what
+the worker draws: the robot from its URDF, the markers' colours, the session timeline."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from shared.config import validate
@@ -266,9 +268,10 @@ def test_the_caller_never_imports_rerun_and_mode_none_starts_nothing(tmp_path: P
                        wall_offset_ns=0)
         pid = sink.worker_pid
         cmdline = Path(f"/proc/{{pid}}/cmdline").read_bytes().split(b"\\0")
+        sink.robot_model("remote", "xarm/xarm6_robot.urdf")
         for k in range(200):
             sink.object_pose("remote", 1, "table", (0.0, 0.0, 0.01 * k), (0, 0, 0, 1), k)
-            sink.robot("remote", [(0.0, 0.0, 0.0), (0.0, 0.0, 0.3)], k)
+            sink.robot("remote", [0.001 * k, 0.0, -0.5, 0.0, 0.5, 0.0], k)
             sink.ink("remote", (0.001 * k, 0.0, 0.0), k)
         sink.close()
         print(json.dumps({{**idle, "pid": pid, "cmdline": [c.decode() for c in cmdline],
@@ -283,7 +286,7 @@ def test_the_caller_never_imports_rerun_and_mode_none_starts_nothing(tmp_path: P
     assert not report["rerun_after"] and report["error"] == "None" and report["logged"] > 0
     assert _exited(report["pid"])
     printed = _rrd_entities(rrd)
-    for entity in ("/remote/objects/1", "/remote/robot", "/remote/ink/0"):
+    for entity in ("/remote/objects/1", "/remote/robot/joint_transforms", "/remote/ink/0"):
         assert entity in printed, entity
 
 
@@ -374,3 +377,211 @@ def test_a_worker_error_reaches_the_owner(tmp_path: Path) -> None:
     sink.close()
     assert isinstance(sink.error, ConfigError) and "colour" in str(sink.error)
     assert sink.dropped >= 1
+
+
+# -- the robot from its URDF, the markers, the session timeline --------------------------
+
+
+class _FakeStream:
+    """Records what a RecordingWriter logs (unit-layer fake of a rerun.RecordingStream)."""
+
+    def __init__(self) -> None:
+        self.time: dict[str, float] = {}
+        self.logged: list[tuple[str, object, dict[str, float]]] = []
+
+    def set_time(self, timeline: str, **value: float) -> None:
+        self.time[timeline] = next(iter(value.values()))
+
+    def log(self, path: str, archetype: object, static: bool = False) -> None:
+        self.logged.append((path, archetype, {} if static else dict(self.time)))
+
+    def send_chunks(self, chunks: object) -> None:
+        self.logged.append(("<chunks>", chunks, {}))
+
+
+def _arrow_values(archetype: object, field: str) -> list[object]:
+    return getattr(archetype, field).as_arrow_array().to_pylist()  # type: ignore[no-any-return]
+
+
+@pytest.mark.parametrize(
+    "urdf",
+    [
+        "xarm/xarm6_robot.urdf",
+        "xarm/xarm6_with_gripper.urdf",  # a branching hand
+        "kuka_iiwa/model.urdf",
+        "r2d2.urdf",  # several branches and continuous joints
+    ],
+)
+def test_joint_vector_maps_onto_the_urdfs_joints_in_pybullets_order(urdf: str) -> None:
+    """The robot's q (PyBullet's movable joints, as remote_daemon.arm numbers them) feeds the
+    URDF's joints one by one: the worker's order is PyBullet's."""
+    import pybullet as p
+    import rerun.urdf as rru
+
+    from shared.viz_worker import movable_joints, urdf_file
+
+    cid = p.connect(p.DIRECT)
+    try:
+        import pybullet_data
+
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)
+        body = p.loadURDF(urdf, useFixedBase=True, physicsClientId=cid)
+        infos = [p.getJointInfo(body, j, physicsClientId=cid) for j in range(p.getNumJoints(body))]
+    finally:
+        p.disconnect(cid)
+    pybullet_order = [i[1].decode() for i in infos if i[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)]
+    tree = rru.UrdfTree.from_file_path(urdf_file(urdf))
+    assert [j.name for j in movable_joints(tree)] == pybullet_order
+
+
+def test_urdf_file_is_found_as_pybullet_finds_it(tmp_path: Path) -> None:
+    from shared.viz_worker import urdf_file
+
+    assert urdf_file("xarm/xarm6_robot.urdf").name == "xarm6_robot.urdf"
+    own = tmp_path / "arm.urdf"
+    own.write_text("<robot name='a'><link name='l'/></robot>")
+    assert urdf_file(str(own)) == own.resolve()
+    with pytest.raises(ConfigError, match=r"no-such\.urdf"):
+        urdf_file("no-such.urdf")
+
+
+def test_the_robot_is_its_urdf_once_then_joint_transforms_per_frame() -> None:
+    import rerun as rr
+
+    from shared.viz_worker import RecordingWriter
+
+    rec = _FakeStream()
+    writer = RecordingWriter(rec, VizConfig(), wall_offset_ns=0)
+    q = [0.1, -0.4, -0.6, 0.0, 0.9, 0.2]
+    # the model and the first joint positions in one batch: the model goes first
+    writer.apply(
+        [("robot", "remote/robot", (5_000_000, q))],
+        [("robot_model", 0, "remote/robot", "xarm/xarm6_robot.urdf")],
+    )
+    writer.apply([("robot", "remote/robot", (6_000_000, list(q)))], [])  # held still: nothing
+    writer.apply([("robot", "remote/robot", (7_000_000, [0.2, *q[1:]]))], [])
+    model = [obj for path, obj, _ in rec.logged if path == "<chunks>"]
+    assert len(model) == 1  # the URDF's meshes and fixed joints, once
+    (root,) = [(obj, t) for path, obj, t in rec.logged if path == "remote/robot/root"]
+    assert root[1] == {}  # static
+    joints = [(obj, t) for path, obj, t in rec.logged if path == "remote/robot/joint_transforms"]
+    assert len(joints) == 12  # six joints, two frames (the frame that held still logs nothing)
+    assert all(isinstance(obj, rr.Transform3D) for obj, _ in joints)
+    children = [_arrow_values(obj, "child_frame")[0] for obj, _ in joints[:6]]
+    assert children == [f"remote/link{k}" for k in range(1, 7)]
+    assert [t["session"] for _, t in joints] == [0.005] * 6 + [0.007] * 6
+
+
+def test_an_unknown_or_broken_urdf_is_the_workers_config_error(tmp_path: Path) -> None:
+    from shared.viz_worker import RecordingWriter
+
+    writer = RecordingWriter(_FakeStream(), VizConfig(), wall_offset_ns=0)
+    with pytest.raises(ConfigError, match=r"missing\.urdf"):
+        writer.apply([], [("robot_model", 0, "remote/robot", "missing.urdf")])
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("<robot name='a'>")
+    with pytest.raises(ConfigError, match="cannot load it"):
+        writer.apply([], [("robot_model", 0, "remote/robot", str(bad))])
+
+
+def test_markers_have_colours_of_their_own_and_the_device_its_name() -> None:
+    from shared.viz import MARKER_COLORS
+    from shared.viz_worker import RecordingWriter
+
+    rec = _FakeStream()
+    writer = RecordingWriter(rec, VizConfig(), wall_offset_ns=0)
+    writer.apply(
+        [
+            ("point", "operator/device", (1, (0.4, 0.0, 0.15), 0.006)),
+            ("point", "operator/proxy", (1, (0.4, 0.0, 0.155), 0.004)),
+            ("arrow", "operator/force", (1, (0.4, 0.0, 0.155), (0.0, 0.0, 0.04))),
+            ("point", "remote/tool", (1, (0.4, 0.0, 0.155), 0.006)),
+        ],
+        [],
+    )
+    logged = {path: obj for path, obj, _ in rec.logged}
+
+    def rgba(path: str) -> tuple[int, ...]:
+        (packed,) = _arrow_values(logged[path], "colors")
+        return tuple(int(packed) >> s & 0xFF for s in (24, 16, 8, 0))
+
+    for path, name in [
+        ("operator/device", "device"),
+        ("operator/proxy", "proxy"),
+        ("operator/force", "force"),
+        ("remote/tool", "tool"),
+    ]:
+        assert rgba(path) == MARKER_COLORS[name], path
+    assert _arrow_values(logged["operator/device"], "labels") == ["device"]
+    assert len({rgba("operator/device"), rgba("operator/proxy"), rgba("operator/force")}) == 3
+
+
+def test_session_timeline_counts_from_the_session_start_and_wall_time_only_live() -> None:
+    from shared.viz_worker import RecordingWriter
+
+    # simulated: the remote's clock runs 7 s ahead; mapped onto the session's zero
+    sim = _FakeStream()
+    RecordingWriter(sim, VizConfig(), wall_offset_ns=-7_000_000_000).apply(
+        [("scalar", "remote/force_n", (7_250_000_000, 1.0))], []
+    )
+    assert sim.logged[0][2] == {"session": 0.25}
+    # live: the monotonic clock mapped onto the wall clock, the session from the sink's start
+    live = _FakeStream()
+    offset, zero = 1_700_000_000_000_000_000, 1_700_000_000_000_000_000 + 100_000_000_000
+    RecordingWriter(live, VizConfig(), offset, session_zero_ns=zero, wall_clock=True).apply(
+        [("scalar", "operator/rtt_ms", (101_500_000_000, 20.0))], []
+    )
+    assert live.logged[0][2] == {
+        "session": pytest.approx(1.5),
+        "wall_time": pytest.approx((offset + 101_500_000_000) * 1e-9),
+    }
+
+
+def test_a_live_sink_starts_its_session_at_its_own_start(tmp_path: Path) -> None:
+    before_ns = time.monotonic_ns()
+    sink = VizSink(VizConfig(mode="save", rrd_path=tmp_path / "live.rrd"), "s")
+    try:
+        assert sink._wall_clock
+        zero_mono_ns = sink._session_zero_ns - sink._wall_offset_ns
+        assert before_ns <= zero_mono_ns <= time.monotonic_ns()
+    finally:
+        sink.close()
+    sim = VizSink(VizConfig(mode="save", rrd_path=tmp_path / "sim.rrd"), "s", wall_offset_ns=0)
+    sim.close()
+    assert not sim._wall_clock and sim._session_zero_ns == 0
+
+
+def test_a_saved_session_has_the_urdf_robot_and_the_session_timeline_everywhere(
+    tmp_path: Path,
+) -> None:
+    """A real sink and worker: the recording holds the xArm's visual meshes (no collision
+    meshes), its joint transforms, and every temporal entity on the session timeline."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+    from rerun.error_utils import RerunWarning
+
+    rrd = tmp_path / "robot.rrd"
+    sink = VizSink(VizConfig(mode="save", rrd_path=rrd), "s", wall_offset_ns=0)
+    sink.robot_model("remote", "xarm/xarm6_robot.urdf")
+    for k in range(30):
+        t = k * 20_000_000
+        sink.robot("remote", np.array([0.01 * k, 0.2, -0.8, 0.0, 0.6, 0.0]), t)
+        sink.point("remote/tool", (0.4, 0.0, 0.155), t)
+        sink.scalar("remote/force_n", 1.0, t)
+        time.sleep(0.01)
+    sink.close()
+    assert sink.error is None and sink.dropped == 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RerunWarning)  # a complete file
+        reader = RrdReader(rrd)
+    entities = set()
+    for chunk in reader.stream():
+        path = str(chunk.entity_path)
+        entities.add(path)
+        if not chunk.is_static and not path.startswith("/__"):
+            assert "session" in chunk.timeline_names and "wall_time" not in chunk.timeline_names
+    visual = {e for e in entities if "/visual_geometries/" in e}
+    assert len(visual) == 7, visual  # the base and six links
+    assert not any("collision_geometries" in e for e in entities)
+    assert "/remote/robot/joint_transforms" in entities
