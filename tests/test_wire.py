@@ -1357,3 +1357,31 @@ def test_decode_expected_counts_garbage_and_other_kinds_as_malformed() -> None:
     assert decode_expected(b"\xff\x00garbage", Status, counters) is None
     assert decode_expected(encode_message(Heartbeat("remote", 1, 2, "x")), Status, counters) is None
     assert counters["malformed_dropped"] == 2
+
+
+def test_a_send_time_beyond_int64_is_refused_at_decode() -> None:
+    """The wire's send time is u64, every consumer keeps times in int64: a sample claiming
+    >= 2**63 ns is malformed (teleop-bench faults' mutated samples crashed the operator's
+    loop-B ring with one)."""
+    import struct
+
+    from shared.errors import WireError as _WireError
+    from shared.wire.kinematic import (
+        OperatorSample,
+        RemoteSample,
+        decode_operator,
+        decode_remote,
+        encode_operator,
+        encode_remote,
+    )
+
+    q = (0.0, 0.0, 0.0, 1.0)
+    op = encode_operator(OperatorSample(1, 5, 7, (0.1, 0.0, 0.2), q, (0, 0, 0), (0, 0, 0)))
+    rm = encode_remote(RemoteSample(1, 5, 7, None, 0, (0.1, 0.0, 0.2), q, (0, 0, 0)))
+    for data, decode in ((op, decode_operator), (rm, decode_remote)):
+        assert decode(data).send_ns == 7
+        at = data.find(struct.pack("<Q", 7))
+        assert at > 0
+        bad = data[:at] + struct.pack("<Q", 2**63) + data[at + 8 :]
+        with pytest.raises(_WireError, match="send_ns"):
+            decode(bad)

@@ -117,6 +117,7 @@ SEQ_NONE = 0xFFFFFFFF
 SEQ_MAX = 0xFFFFFFFE
 ECHO_HOLD_MAX_US = 0xFFFF
 MAX_OBJECTS = 255
+SEND_NS_MAX = 2**63 - 1  # a decoded send time above this is refused (int64 everywhere after)
 
 OP_BUTTONS_MASK = 0x0F
 OP_ENGAGED = 0x10
@@ -683,6 +684,9 @@ def _decode_operator(data: bytes, flags: int, n: int) -> OperatorSample:
     tag, seq, send_ns, plo, phi, qlo, qhi, vx, vy, vz, fx, fy, fz = _OP_BODY.unpack_from(data)
     if seq > SEQ_MAX:
         raise WireError(f"seq = {seq:#x}: not a sequence number")
+    if send_ns > SEND_NS_MAX:
+        # no monotonic clock reads 2**63 ns (292 years): every consumer keeps times in int64
+        raise WireError(f"send_ns = {send_ns:#x}: beyond a monotonic clock (>= 2**63)")
     objects: tuple[ObjectState, ...] = ()
     if n:
         objs = []
@@ -717,6 +721,9 @@ def _decode_remote(data: bytes, flags: int, n: int) -> RemoteSample:
     tag, seq, send_ns, echo, hold, plo, phi, qlo, qhi, fx, fy, fz = _RM_BODY.unpack_from(data)
     if seq > SEQ_MAX:
         raise WireError(f"seq = {seq:#x}: not a sequence number")
+    if send_ns > SEND_NS_MAX:
+        # no monotonic clock reads 2**63 ns (292 years): every consumer keeps times in int64
+        raise WireError(f"send_ns = {send_ns:#x}: beyond a monotonic clock (>= 2**63)")
     off = RM_FIXED_SIZE
     torque: Vec3 | None = None
     if flags & RM_HAS_TORQUE:
