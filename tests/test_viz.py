@@ -415,21 +415,31 @@ def _arrow_values(archetype: object, field: str) -> list[object]:
 def test_joint_vector_maps_onto_the_urdfs_joints_in_pybullets_order(urdf: str) -> None:
     """The robot's q (PyBullet's movable joints, as remote_daemon.arm numbers them) feeds the
     URDF's joints one by one: the worker's order is PyBullet's."""
-    import pybullet as p
+    import json
+    import subprocess
+    import sys
+
     import rerun.urdf as rru
 
     from shared.viz_worker import movable_joints, urdf_file
 
-    cid = p.connect(p.DIRECT)
-    try:
-        import pybullet_data
-
-        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)
-        body = p.loadURDF(urdf, useFixedBase=True, physicsClientId=cid)
-        infos = [p.getJointInfo(body, j, physicsClientId=cid) for j in range(p.getNumJoints(body))]
-    finally:
-        p.disconnect(cid)
-    pybullet_order = [i[1].decode() for i in infos if i[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)]
+    # PyBullet's own order, in a fresh interpreter: the full suite leaves other tests'
+    # PyBullet state (and fakes) in this one, where this read no movable joint at all
+    code = (
+        "import json, pybullet as p, pybullet_data\n"
+        "cid = p.connect(p.DIRECT)\n"
+        "p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)\n"
+        f"body = p.loadURDF({urdf!r}, useFixedBase=True, physicsClientId=cid)\n"
+        "infos = [p.getJointInfo(body, j, physicsClientId=cid) "
+        "for j in range(p.getNumJoints(body, physicsClientId=cid))]\n"
+        "print(json.dumps([i[1].decode() for i in infos "
+        "if i[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)]))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    pybullet_order = json.loads(out.stdout.strip().splitlines()[-1])
+    assert pybullet_order
     tree = rru.UrdfTree.from_file_path(urdf_file(urdf))
     assert [j.name for j in movable_joints(tree)] == pybullet_order
 
