@@ -62,6 +62,7 @@ IDENTITY = (0.0, 0.0, 0.0, 1.0)
 u16 = st.integers(0, 0xFFFF)
 u32 = st.integers(0, 0xFFFFFFFF)
 u64 = st.integers(0, 2**64 - 1)
+send_time = st.integers(0, 2**63 - 1)  # a decoder refuses send times beyond int64
 seqs = st.integers(0, SEQ_MAX)
 positions = st.tuples(*[st.floats(wire.POSITION_MIN_M, POSITION_LIMIT_M)] * 3)
 velocities = st.tuples(*[st.floats(-3.2768, 3.2767)] * 3)
@@ -102,7 +103,7 @@ operator_samples = st.builds(
     OperatorSample,
     session_tag=u16,
     seq=seqs,
-    send_ns=u64,
+    send_ns=send_time,
     ee_position_m=positions,
     ee_orientation_xyzw=quaternions(),
     ee_velocity_m_s=velocities,
@@ -119,7 +120,7 @@ def remote_samples(draw: st.DrawFn) -> RemoteSample:
     return RemoteSample(
         session_tag=draw(u16),
         seq=draw(seqs),
-        send_ns=draw(u64),
+        send_ns=draw(send_time),
         echo_seq=draw(st.none() | seqs),
         echo_hold_us=draw(st.integers(0, 0xFFFF)),
         ee_position_m=draw(positions),
