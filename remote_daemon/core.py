@@ -48,7 +48,6 @@ from typing import Any
 
 import numpy as np
 
-from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
 from remote_daemon.ink import InkRecorder
 from remote_daemon.robot import RobotDriver
@@ -148,8 +147,6 @@ class RemoteCore:
         self.monitor = inline.monitor if inline is not None else None
         self.mapper = inline.mapper if inline is not None else None
         self._obstacles = inline.obstacles if inline is not None else {}
-        self._viz_arm: ArmKinematics | None = inline.arm if inline is not None else None
-        self._own_viz_arm = False
         self.jitter: JitterBuffer[OperatorSample] = JitterBuffer(cfg.jitter)
         self.arrivals = ArrivalLog()  # (seq, transport arrival ns) per accepted sample
         # which observed objects each remote sample carries: the moved ones, and each at least
@@ -762,5 +759,3 @@ class RemoteCore:
                 )
             )
         self.stage.close()
-        if self._own_viz_arm and self._viz_arm is not None:
-            self._viz_arm.close()
