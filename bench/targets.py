@@ -9,6 +9,7 @@ figure that is missing (None or NaN), or whose base figure is, is a FAIL, never 
 The table (:data:`DEMO_TARGETS`):
 
 - both loop rates ≥ 995 Hz (≥ 990 Hz with background load, :func:`demo_targets`);
+- the robot controller's measured rate ≥ 95 % of its nominal rate (250 Hz);
 - echo RTT p50 ≤ clock-probe RTT + 3 ms;
 - loop B p50 ≤ its physical parts + 2 ms: the link RTT as the clock probes measure it, both
   jitter buffers' target delays and one robot-controller period;
@@ -35,6 +36,9 @@ Figures = Mapping[str, float | None]
 RATE_HZ = 995.0
 LOADED_RATE_HZ = 990.0  # the rate bound while --background-load keeps cores busy
 RATE_TARGETS = ("operator_rate", "remote_rate")
+# the robot controller (250 Hz, in the stage process by default) at ≥ 95 % of its rate: below
+# that its ticks are being lost to CPU starvation (the robot then lags its commands or holds)
+CONTROLLER_RATE_FRACTION = 0.95
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,6 +129,16 @@ DEMO_TARGETS: tuple[Target, ...] = (
         "<=",
         1.0,
         "%",
+    ),
+    Target(
+        "controller_rate",
+        "robot controller rate (vs nominal)",
+        "controller_rate_hz",
+        ">=",
+        0.0,
+        "Hz",
+        base="controller_hz",
+        factor=CONTROLLER_RATE_FRACTION,
     ),
     Target("coverage", "drawing coverage within 2 mm", "coverage_2mm_pct", ">=", 95.0, "%"),
     Target("max_error", "drawing max error", "max_error_mm", "<=", 3.0, "mm"),
@@ -327,6 +341,8 @@ def demo_figures(
         "operator_jitter_target_ms": op_target,
         "remote_jitter_target_ms": rem_target,
         "controller_period_ms": controller_ms,
+        "controller_hz": hz,
+        "controller_rate_hz": finite(remote_stats.get("controller_rate_hz")),
         "loop_b_physical_ms": _sum(probe_rtt, op_target, rem_target, controller_ms),
         "operator_late_lost_pct": _late_lost_pct(operator_stats),
         "remote_late_lost_pct": _late_lost_pct(remote_stats),

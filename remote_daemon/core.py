@@ -739,6 +739,10 @@ class RemoteCore:
             "loop_b_commands": np.asarray(res["loop_b_commands"]).tolist(),
             "loop_b_executed": np.asarray(res["loop_b_executed"]).tolist(),
             "controller_hz": res["controller_hz"],
+            # the controller's measured rate over the session: a robot controller starved of
+            # CPU (its process descheduled behind real-time work) holds the robot, and this
+            # is the figure that says so
+            "controller_rate_hz": self._measured_rate(counters["control_ticks"]),
         }
         if self.period_stats is not None:
             s = self.period_stats.summary()
@@ -747,6 +751,14 @@ class RemoteCore:
                 for k in s.__dataclass_fields__  # type: ignore[attr-defined]
             }
         return out
+
+    def _measured_rate(self, ticks: int) -> float | None:
+        """``ticks`` over the time from the first to the latest tick of this loop, per
+        second (None before a second tick)."""
+        start, last = self._started_ns, self._prev_tick_ns
+        if start is None or last is None or last <= start:
+            return None
+        return ticks * 1e9 / (last - start)
 
     def close(self) -> None:
         for sub in self._subs:

@@ -97,6 +97,19 @@ def test_the_table_has_the_issue_targets_once() -> None:
     assert by["operator_cpu"].limit == by["remote_cpu"].limit == 50.0
     assert by["loop_b"].base == "loop_b_physical_ms" and by["loop_b"].limit == 2.0
     assert by["echo_rtt"].base == "clock_probe_rtt_ms" and by["echo_rtt"].limit == 3.0
+    assert by["controller_rate"].base == "controller_hz" and by["controller_rate"].factor == 0.95
+
+
+def test_a_starved_robot_controller_fails_its_rate_target() -> None:
+    """A controller that lost ticks to CPU starvation (measured: 53 Hz of 250 with two
+    sessions on the 2 cores) fails, although every loop rate and the drawing may pass."""
+    op, rem = _stats(controller_rate_hz=53.0)
+    figs = demo_figures(op, rem, {}, {}, {})
+    by = {v.target.name: v for v in evaluate(DEMO_TARGETS, figs)}
+    assert not by["controller_rate"].passed and by["controller_rate"].bound == 237.5
+    op, rem = _stats(controller_rate_hz=249.0)
+    by = {v.target.name: v for v in evaluate(DEMO_TARGETS, demo_figures(op, rem, {}, {}, {}))}
+    assert by["controller_rate"].passed
 
 
 def test_table_lines_show_pass_fail_and_missing() -> None:
@@ -117,7 +130,9 @@ CPU_OK = {
 }
 
 
-def _stats(*, remote_rate_hz: float = 999.9) -> tuple[dict[str, Any], dict[str, Any]]:
+def _stats(
+    *, remote_rate_hz: float = 999.9, controller_rate_hz: float = 249.8
+) -> tuple[dict[str, Any], dict[str, Any]]:
     """Operator and remote stats of a healthy run: loop B rows with a 19 ms total (send →
     remote 5 ms, remote jitter 4 ms, controller 1 ms, back 5 ms, operator jitter 4 ms)."""
     ms = 1_000_000
@@ -142,6 +157,7 @@ def _stats(*, remote_rate_hz: float = 999.9) -> tuple[dict[str, Any], dict[str, 
         "jitter": {"late": 1, "lost": 1, "released": 9990, "target_delay_ms": 4.0},
         "counters": {"kin_received": 10_000},
         "controller_hz": 250.0,
+        "controller_rate_hz": controller_rate_hz,
         "loop_b_released": released,
         "loop_b_commands": commands,
         "loop_b_executed": commands,

@@ -234,6 +234,8 @@ def test_60hz_controller_and_measurement_delay() -> None:
         core.tick(t)
     st = core.stats()
     assert st["controller_hz"] == pytest.approx(60.0, rel=0.01)
+    # measured from the control ticks over the 599 ms between the first and the last tick
+    assert st["controller_rate_hz"] == pytest.approx(60.0, rel=0.05)
     # 20 ms of measurement delay plus the wait for the next 60 Hz tick (0 … 16 ms)
     assert st["loop_c_ms"]["mean"] == pytest.approx(20.0 + 7.8, abs=0.8)
     pos = np.array(core.robot.state().tool_position_m)
@@ -287,7 +289,7 @@ def test_the_tools_measured_speed_stays_within_the_cap() -> None:
     seq, path2 = _drive(core, net, pub, tag, seq, 1500, 2500, (0.30, -0.20, 0.30))
     both = np.concatenate([path, path2])
     speed = np.linalg.norm(np.diff(both, axis=0), axis=1) / 1e-3
-    cap = min(core.config.max_speed_m_s, core.config.monitor.max_speed_m_s)
+    cap = core.config.max_speed_m_s  # the one speed limit
     assert float(speed.max()) <= cap * 1.01, float(speed.max())
     assert float(speed.max()) > 0.5 * cap  # it did move fast: the cap, not a stall
     assert np.linalg.norm(both[-1] - [0.30, -0.20, 0.30]) < 0.02
