@@ -798,6 +798,12 @@ def summary_of(res: LiveResult) -> dict[str, Any]:
         "remote_lost": rem.get("counters", {}).get("lost"),
         "operator_lost": op.get("counters", {}).get("lost"),
         "max_command_step_m": rem.get("max_command_step_m"),
+        # why a robot drew little: its controller starved, or held (and for what)
+        "controller_rate_hz": rem.get("controller_rate_hz"),
+        "commands": rem.get("counters", {}).get("commands"),
+        "hold_reasons": ",".join((rem.get("watchdog") or {}).get("hold_reasons") or ()),
+        "watchdog_holds": rem.get("counters", {}).get("watchdog_holds"),
+        "disengaged_holds": rem.get("counters", {}).get("disengaged_holds"),
     }
 
 
