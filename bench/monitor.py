@@ -4,12 +4,14 @@ drives, against MoveIt Servo's laws, in the same run.
 **Plant ≠ model** (spec 07). The plant is :class:`remote_daemon.robot.SimRobot` (pybullet_data
 xArm6, 0.1 m marker of 1 cm radius; IK seeded with the current joints, per-joint speed and
 acceleration limits, the 250 Hz controller, the tool-speed cap), stepped at 1 kHz. The command
-reaches it through :class:`Pipeline`, a copy of the remote's command stage
-(``RemoteCore._control``): the operator's target pose, the Cartesian rate limit
+reaches it through :class:`Pipeline`, the remote's command stage (``ControlStage._control``)
+with a pluggable safety stage, on the stage's own parts (``remote_daemon.stage.rate_limit``
+and ``integrate``): the operator's target pose, the one Cartesian rate limit
 (``max_speed_m_s`` = 0.25 m/s, so a target that ran ahead is caught up at up to 0.25 m/s),
 the safety stage on the *measured* joints and the command's own twist over the control
 period, the command pose integrated from the corrected twist, ``robot.command``; the command
-stage runs 1 ms before each controller tick, as in the remote. The monitor is configured as
+stage runs 1 ms before each tick of the robot's controller schedule
+(``robot.next_control_ns``), as in the remote. The monitor is configured as
 the remote configures it (``RemoteConfig().monitor``: th_det 0.008, det_stop 0.001 for the
 xArm6, d_stop 5 mm). Distances are measured with FCL on the robot's measured joints every
 1 ms, so nothing the monitor predicts is used to score it.
@@ -75,6 +77,7 @@ from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
 from remote_daemon.monitor import MonitorConfig, Obstacle, StateMonitor, th_dist
 from remote_daemon.robot import SimRobot, SimRobotConfig
+from remote_daemon.stage import integrate, rate_limit
 from shared import quat as qt
 
 Vec = NDArray[np.float64]
@@ -88,7 +91,7 @@ Q_WRIST = np.array([0.0, -0.5, -0.8, 0.0, -0.28, 0.0])
 # IK runs out of reach first, |det J| > 0.03 all the way)
 Q_ELBOW = np.array([0.0, -0.5, -2.22, 0.0, 1.3, 0.0])
 SINGULAR_POSES = {"elbow": Q_ELBOW, "wrist": Q_WRIST}
-MAX_SPEED_M_S = 0.25  # RemoteConfig.max_speed_m_s: the command's Cartesian rate limit
+MAX_SPEED_M_S = RemoteConfig().max_speed_m_s  # the one Cartesian speed limit (0.25 m/s)
 APPROACH_GAP_M = 0.15
 SLIDE_LENGTH_M = 0.3
 SLIDE_SPEED_M_S = 0.1  # the speed of the headline slide metrics
@@ -214,7 +217,7 @@ class MonitorStage:
         config: MonitorConfig | None = None,
         timings_us: list[float] | None = None,
     ) -> None:
-        self.monitor = StateMonitor(arm, config or monitor_config())
+        self.monitor = StateMonitor(arm, config or monitor_config(), max_speed_m_s=MAX_SPEED_M_S)
         self.monitor.set_obstacles(obstacles)
         self.timings_us = timings_us
 
@@ -246,7 +249,7 @@ Operator = Callable[[Vec], Vec]  # measured joints -> commanded twist (world fra
 
 
 class Pipeline:
-    """The remote's command stage (``RemoteCore._control``) around a :class:`SimRobot`, with
+    """The remote's command stage (``ControlStage._control``) around a :class:`SimRobot`, with
     ``stage`` as its safety stage (None: none); see the module docstring."""
 
     def __init__(
@@ -261,9 +264,8 @@ class Pipeline:
         self.max_speed = max_speed_m_s
         self.now_ns = 0
         robot.connect(0)
-        period = robot.control_period_ns
-        self._period_ns = period
-        self._next_control_ns = period - MS if period > MS else 0
+        self._period_ns = robot.control_period_ns
+        self._commanded_tick_ns: int | None = None
         self.reanchor()
 
     def reanchor(self) -> None:
@@ -279,18 +281,14 @@ class Pipeline:
 
     def _control(self, now_ns: int, dt_s: float) -> None:
         st = self.robot.state()
-        step = self.target_pos - self.cmd_pos
-        n = float(np.linalg.norm(step))
-        max_step = self.max_speed * dt_s
-        if n > max_step:
-            step *= max_step / n
-        lin = step / dt_s
+        # the remote's own rate limit and integration (remote_daemon.stage)
+        lin = rate_limit(self.target_pos, self.cmd_pos, self.max_speed, dt_s)
         ang = np.asarray(qt.relative_rotvec(self.target_quat, self.cmd_quat)) / dt_s
         twist = np.concatenate([lin, ang])
         if self.stage is not None:
             twist = self.stage(np.asarray(st.q, dtype=float), twist, dt_s, now_ns)
-        self.cmd_pos = self.cmd_pos + twist[:3] * dt_s
-        self.cmd_quat = np.array(qt.mul(qt.from_rotvec(twist[3:] * dt_s), self.cmd_quat))
+        pos, quat = integrate(self.cmd_pos, self.cmd_quat, twist.tolist(), dt_s)
+        self.cmd_pos, self.cmd_quat = np.array(pos), np.array(quat)
         self.robot.command(self.cmd_pos, self.cmd_quat, now_ns)
 
     def run(
@@ -320,8 +318,10 @@ class Pipeline:
             tw = operator(q)
             self.target_pos = self.target_pos + tw[:3] * 1e-3
             self.target_quat = np.array(qt.mul(qt.from_rotvec(tw[3:] * 1e-3), self.target_quat))
-            if now >= self._next_control_ns:
-                self._next_control_ns += self._period_ns
+            # the robot's schedule, as the remote's stage follows it: 1 ms before its tick
+            tick_ns = self.robot.next_control_ns
+            if now >= tick_ns - MS and tick_ns != self._commanded_tick_ns:
+                self._commanded_tick_ns = tick_ns
                 self._control(now, self._period_ns / 1e9)
             self.robot.update(now)
             st = self.robot.state()
@@ -665,8 +665,8 @@ def markdown_lines(result: Mapping[str, Any]) -> list[str]:
     by = {(r["target"], r["pose"], r["method"], r["speed_m_s"]): r for r in rows}
     lines = [
         "Simulated: the plant is `SimRobot` (IK, joint speed and acceleration limits, "
-        f"{params.get('controller_hz', 250):g} Hz controller) behind a copy of the remote's "
-        "command stage; only the safety stage differs between columns. `servo-default`: "
+        f"{params.get('controller_hz', 250):g} Hz controller) behind the remote's "
+        "command stage (its rate limit and integration); only the safety stage differs between columns. `servo-default`: "
         "MoveIt Servo's collision scaling at its defaults (0.02 m, checked at 10 Hz); "
         "`servo-monitor-thr`: the same law at the monitor's th_dist(‖v‖), checked every tick.",
         "",

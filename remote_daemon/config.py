@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from remote_daemon.estimator import EstimatorConfig
 from remote_daemon.mismatch import MismatchConfig
-from remote_daemon.monitor import MonitorConfig
+from remote_daemon.monitor import MAX_SPEED_M_S, MonitorConfig
 from remote_daemon.observer import ObserverConfig
 from remote_daemon.robot import TOOL_DOWN_XYZW, SimRobotConfig
 from shared.config import Frozen, ZenohConfig
@@ -76,7 +76,12 @@ class RemoteConfig(Frozen):
         "(shared.binding); until then a second operator is rejected",
     )
     max_speed_m_s: float = Field(
-        default=0.25, gt=0.0, le=1.0, description="Cartesian rate limit of the command"
+        default=MAX_SPEED_M_S,
+        gt=0.0,
+        le=MAX_SPEED_M_S,
+        description="the one Cartesian speed limit (spec 03, at most the published 0.25 m/s): "
+        "the command's rate limit, the state monitor's culling range and the robot's tool "
+        "speed cap all use it (monitor.max_speed_m_s was removed)",
     )
     follow_orientation: bool = Field(
         default=False, description="apply the operator's orientation on top of the tool's"
@@ -96,3 +101,12 @@ class RemoteConfig(Frozen):
     outputs: RemoteOutputs = RemoteOutputs()
     viz: VizConfig = VizConfig()
     realtime: RealtimeConfig = RealtimeConfig()
+
+    @model_validator(mode="after")
+    def _speeds(self) -> RemoteConfig:
+        if self.monitor.v_min_m_s >= self.max_speed_m_s:
+            raise ValueError(
+                f"monitor.v_min_m_s must be below max_speed_m_s={self.max_speed_m_s}, "
+                f"got {self.monitor.v_min_m_s}"
+            )
+        return self

@@ -9,9 +9,11 @@ It never reads a clock and does no I/O; obstacles are handed in with
 
 Mechanisms, each computed from the speed-capped command:
 
-1. **Speed cap** — the linear speed is capped at ``max_speed_m_s`` (0.25 m/s, lowerable at run
-   time with :meth:`StateMonitor.set_speed_limit`), the angular speed at
-   ``max_angular_rad_s``. Code ``SPEED_LIMITED``.
+1. **Angular speed cap** — the angular speed is capped at ``max_angular_rad_s`` (code
+   ``SPEED_LIMITED``). The Cartesian speed is limited once, before the monitor, by the
+   command's rate limit (:func:`remote_daemon.stage.rate_limit`, ``RemoteConfig.max_speed_m_s``,
+   lowerable at run time): the twist handed in already respects it. The monitor takes that
+   limit only to size its culling range (``max_speed_m_s`` of :class:`StateMonitor`).
 2. **Singularity prevention** — with s = √(‖v‖² + (L·‖ω‖)²) (L = ``angular_length_m``), when
    |det J| < ``th_det`` *and* the one-step prediction q + J⁺·twist·dt has a smaller |det|, the
    whole twist is scaled to :func:`sigmoid_speed` (s, |det|, th_det, v_min) / s
@@ -70,6 +72,8 @@ from shared.geometry import Box, Capsule, Cylinder, Mesh, Shape, Sphere
 Vec = NDArray[np.float64]
 
 TH_DIST_PUBLISHED = (1.0563, 0.079784, 0.015976)
+#: The published maximum Cartesian speed (spec 03): th_dist's fit and the thresholds hold to it.
+MAX_SPEED_M_S = 0.25
 
 
 # ----------------------------------------------------------------------------- formulas
@@ -171,7 +175,6 @@ class MonitorConfig(Frozen):
     v_min_m_s: float = Field(default=0.001, gt=0.0)
     d_stop_m: float = Field(default=0.005, ge=0.0)
     th_dist_coeffs: tuple[float, float, float] = TH_DIST_PUBLISHED
-    max_speed_m_s: float = Field(default=0.25, gt=0.0, le=0.25)
     max_angular_rad_s: float = Field(default=1.0, gt=0.0)
     angular_length_m: float = Field(
         default=0.1, gt=0.0, description="length turning ‖ω‖ into a speed for scaling"
@@ -182,14 +185,21 @@ class MonitorConfig(Frozen):
     )
     zones: tuple[ZoneConfig, ...] = ()
 
+    @model_validator(mode="before")
+    @classmethod
+    def _removed(cls, data: object) -> object:
+        if isinstance(data, dict) and "max_speed_m_s" in data:
+            raise ValueError(
+                f"monitor.max_speed_m_s = {data['max_speed_m_s']!r} was removed: the one "
+                "Cartesian speed limit is the remote's max_speed_m_s (top level of the remote "
+                "config), which the rate limit, the monitor and the robot's tool cap all use"
+            )
+        return data
+
     @model_validator(mode="after")
     def _check(self) -> MonitorConfig:
         if self.det_stop >= self.th_det:
             raise ValueError(f"det_stop must be below th_det={self.th_det}, got {self.det_stop}")
-        if self.v_min_m_s >= self.max_speed_m_s:
-            raise ValueError(
-                f"v_min_m_s must be below max_speed_m_s={self.max_speed_m_s}, got {self.v_min_m_s}"
-            )
         if any(c < 0 for c in self.th_dist_coeffs):
             raise ValueError(f"th_dist_coeffs must be non-negative, got {self.th_dist_coeffs}")
         return self
@@ -574,17 +584,30 @@ class StateMonitor:
     ``_PointKinematics``). While q and the obstacles stay exactly as they are, nothing is
     measured again."""
 
-    def __init__(self, arm: Kinematics, config: MonitorConfig | None = None) -> None:
+    def __init__(
+        self,
+        arm: Kinematics,
+        config: MonitorConfig | None = None,
+        *,
+        max_speed_m_s: float = MAX_SPEED_M_S,
+    ) -> None:
+        """``max_speed_m_s``: the command's Cartesian speed limit (``RemoteConfig.max_speed_m_s``;
+        the twists handed in respect it), which sizes the culling range."""
         self.arm = arm
         self.config = config or MonitorConfig()
+        if not self.config.v_min_m_s < max_speed_m_s <= MAX_SPEED_M_S:
+            raise ConfigError(
+                f"max_speed_m_s must be in (v_min_m_s={self.config.v_min_m_s}, {MAX_SPEED_M_S}] "
+                f"m/s, got {max_speed_m_s}"
+            )
+        self.max_speed_m_s = float(max_speed_m_s)
         self.counts: Counter[StatusCode] = Counter()
-        self._speed_limit_m_s = self.config.max_speed_m_s
         self._obstacles: list[Obstacle] = []
         self._zones: list[tuple[ZoneConfig, Obstacle]] = [
             (z, Obstacle.from_zone(z)) for z in self.config.zones
         ]
         cfg = self.config
-        self._cull_m = th_dist(cfg.max_speed_m_s, cfg.th_dist_coeffs) + cfg.cull_margin_m
+        self._cull_m = th_dist(self.max_speed_m_s, cfg.th_dist_coeffs) + cfg.cull_margin_m
         self._request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
         self._det_from_jacobian = type(arm).abs_det is ArmKinematics.abs_det
         self._points = _PointKinematics(arm)
@@ -601,18 +624,6 @@ class StateMonitor:
         self._rebuild_targets()
 
     # ----------------------------------------------------------- run-time settings
-
-    @property
-    def speed_limit_m_s(self) -> float:
-        return self._speed_limit_m_s
-
-    def set_speed_limit(self, max_speed_m_s: float) -> None:
-        """Lower (or restore) the Cartesian speed cap; never above the configured maximum."""
-        if not 0.0 < max_speed_m_s <= self.config.max_speed_m_s:
-            raise ConfigError(
-                f"speed limit must be in (0, {self.config.max_speed_m_s}] m/s, got {max_speed_m_s}"
-            )
-        self._speed_limit_m_s = float(max_speed_m_s)
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """The scene's collision objects (moved in place by the caller as the scene moves)."""
@@ -688,14 +699,10 @@ class StateMonitor:
             return self._finish(cmd.copy(), set(), cmd, math.inf, None, det, ())
         codes: set[StatusCode] = set()
 
-        # 1. speed cap
+        # 1. angular speed cap (the linear speed was limited before: stage.rate_limit)
         capped = cmd.copy()
         if cfg.speed_limit_enabled:
-            vx, vy, vz, wx, wy, wz = values
-            lin = math.sqrt(vx * vx + vy * vy + vz * vz)
-            if lin > self._speed_limit_m_s:
-                capped[:3] *= self._speed_limit_m_s / lin
-                codes.add(StatusCode.SPEED_LIMITED)
+            wx, wy, wz = values[3:]
             ang = math.sqrt(wx * wx + wy * wy + wz * wz)
             if ang > cfg.max_angular_rad_s:
                 capped[3:] *= cfg.max_angular_rad_s / ang

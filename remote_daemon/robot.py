@@ -108,6 +108,18 @@ class RobotDriver(ABC):
     def control_period_ns(self) -> int:
         """The robot controller's period."""
 
+    @property
+    @abstractmethod
+    def next_control_ns(self) -> int:
+        """When the robot's controller next acts on the latest command (remote clock; valid
+        after :meth:`connect`). The one controller schedule: the remote's command stage runs
+        one 1 ms tick before it (a real arm: its servo clock as the driver tracks it)."""
+
+    @abstractmethod
+    def set_tool_speed_limit(self, max_speed_m_s: float) -> None:
+        """Cap the tool's own Cartesian speed (the remote's one speed limit, lowerable at run
+        time): the robot never moves its tool faster, whatever its IK does to catch up."""
+
     @abstractmethod
     def close(self) -> None:
         """Stop and release the robot. Idempotent."""
@@ -222,9 +234,7 @@ class SimRobot(RobotDriver):
         tool_speed_limit_m_s: float = 0.25,
     ) -> None:
         self.config = cfg = config or SimRobotConfig()
-        if not 0.0 < tool_speed_limit_m_s <= 1.0:
-            raise ValueError(f"tool_speed_limit_m_s must be in (0, 1], got {tool_speed_limit_m_s}")
-        self.tool_speed_limit_m_s = float(tool_speed_limit_m_s)
+        self.set_tool_speed_limit(tool_speed_limit_m_s)
         self.arm = arm or ArmKinematics(
             cfg.urdf, cfg.marker.length_m, tool_radius_m=cfg.marker.radius_m
         )
@@ -257,6 +267,17 @@ class SimRobot(RobotDriver):
     @property
     def control_period_ns(self) -> int:
         return self._period_ns
+
+    @property
+    def next_control_ns(self) -> int:
+        if self._t_tick_ns is None:
+            raise DeviceError("SimRobot: next_control_ns before connect")
+        return self._t_tick_ns + self._period_ns
+
+    def set_tool_speed_limit(self, max_speed_m_s: float) -> None:
+        if not 0.0 < max_speed_m_s <= 1.0:
+            raise ValueError(f"tool_speed_limit_m_s must be in (0, 1], got {max_speed_m_s}")
+        self.tool_speed_limit_m_s = float(max_speed_m_s)
 
     @property
     def holding(self) -> bool:

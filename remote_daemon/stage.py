@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -44,12 +45,14 @@ from remote_daemon.robot import MarkerContact, RobotDriver, RobotState, SimRobot
 from remote_daemon.scene import Scene, SceneConfig
 from shared import quat as qt
 from shared.deadband import FORGET_NS
+from shared.errors import ConfigError
 from shared.eventlog import EventLog
 from shared.geometry import Shape, from_wire
 from shared.wire.kinematic import OperatorSample
 from shared.wire.messages import Geometry, Primitive
 
 MS = 1_000_000
+Vec3 = tuple[float, float, float]
 EVENT_ROWS = 32_768  # ≈ 130 s of 250 Hz control ticks
 
 
@@ -84,6 +87,34 @@ def monitor_obstacle(name: str, geometry: Geometry) -> Obstacle | None:
     """The monitor's obstacle of a wire geometry, at the origin (None for a plane)."""
     shape = collision_shape(geometry)
     return None if shape is None else Obstacle(name, shape)
+
+
+def rate_limit(target_m: qt.Floats, cmd_m: qt.Floats, max_speed_m_s: float, dt_s: float) -> Vec3:
+    """The one Cartesian rate limit (spec 03's maximum speed): the command's linear velocity
+    toward ``target_m`` from ``cmd_m`` over one control period ``dt_s``, at most
+    ``max_speed_m_s`` (direction kept)."""
+    dx = float(target_m[0]) - float(cmd_m[0])
+    dy = float(target_m[1]) - float(cmd_m[1])
+    dz = float(target_m[2]) - float(cmd_m[2])
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    max_step = max_speed_m_s * dt_s
+    k = (max_step / n if n > max_step else 1.0) / dt_s
+    return (dx * k, dy * k, dz * k)
+
+
+def integrate(
+    position_m: qt.Floats, orientation_xyzw: qt.Floats, twist: Sequence[float], dt_s: float
+) -> tuple[Vec3, qt.Quat]:
+    """The pose a (linear, angular) twist held for ``dt_s`` reaches from the given pose (the
+    robot's next command)."""
+    vx, vy, vz, wx, wy, wz = twist
+    pos = (
+        float(position_m[0]) + vx * dt_s,
+        float(position_m[1]) + vy * dt_s,
+        float(position_m[2]) + vz * dt_s,
+    )
+    quat = qt.mul(qt.from_rotvec((wx * dt_s, wy * dt_s, wz * dt_s)), orientation_xyzw)
+    return pos, quat
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,8 +155,10 @@ class ControlStage:
         self.robot: RobotDriver = robot or SimRobot(
             cfg.robot,
             self.world,
-            tool_speed_limit_m_s=min(cfg.max_speed_m_s, cfg.monitor.max_speed_m_s),
+            tool_speed_limit_m_s=cfg.max_speed_m_s,
         )
+        # the one Cartesian speed limit (run-time lowerable: set_speed_limit)
+        self.speed_limit_m_s = cfg.max_speed_m_s
         arm = getattr(self.robot, "arm", None)
         self._own_arm = not isinstance(arm, ArmKinematics)
         self.arm: ArmKinematics = (
@@ -136,7 +169,7 @@ class ControlStage:
             )
         )
         self.mapper = MismatchMapper(config=cfg.mismatch)
-        self.monitor = StateMonitor(self.arm, cfg.monitor)
+        self.monitor = StateMonitor(self.arm, cfg.monitor, max_speed_m_s=cfg.max_speed_m_s)
         self.obstacles: dict[int, Obstacle] = {}
         for oid, s in scene.objects.items():
             shape = collision_shape(s.geometry)
@@ -156,7 +189,7 @@ class ControlStage:
         self.estimator = ObjectEstimator(cfg.estimator, cfg.observer)
         self.observed: dict[int, Observation] = {}
         self.measured_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self._moving = [oid for oid in scene.objects if scene.moving(oid)]
+        self._moving = frozenset(oid for oid in scene.objects if scene.moving(oid))
         # loop C from real events: every world step that moved an object (its instant: the
         # scene's motion law evaluated then), the true instant of the observation it produced
         # (its measurement delay behind), and 1 while no controller acts (held, or no operator
@@ -168,9 +201,10 @@ class ControlStage:
         self._twin_seq: int | None = None
         self._twin_swept_ns = 0
         self._holding = False
-        self._next_control_ns: int | None = None
-        self._cmd_pos: np.ndarray | None = None
-        self._cmd_quat: np.ndarray | None = None
+        self._connected = False
+        self._commanded_tick_ns: int | None = None  # the controller tick last commanded for
+        self._cmd_pos: Vec3 | None = None
+        self._cmd_quat: qt.Quat | None = None
         self.cmd_seq = -1
         self.intervening = False
         self.last_monitor: MonitorResult | None = None
@@ -195,12 +229,9 @@ class ControlStage:
         return self.robot.control_period_ns
 
     def connect(self, now_ns: int) -> None:
-        """Connect the robot; the command stage runs one tick before the robot's controller
-        tick (the robot's schedule starts at connect), so mismatch + monitor and the robot's
-        IK never share a 1 ms tick: the command is 1 ms old when the controller acts on it."""
+        """Connect the robot (its controller's schedule starts here)."""
         self.robot.connect(now_ns)
-        period = self.robot.control_period_ns
-        self._next_control_ns = now_ns + (period - MS if period > MS else 0)
+        self._connected = True
 
     def set_input(self, inp: StageInput) -> None:
         self.input = inp
@@ -227,31 +258,36 @@ class ControlStage:
 
     def step(self, now_ns: int) -> None:
         """One 1 ms tick: the world step (observer, estimator), hold/resume on a change of
-        ``holding``, the command stage when due, then the robot."""
-        if self._next_control_ns is None:
+        ``holding``, the command stage when due, then the robot.
+
+        One controller schedule, the robot's (``robot.next_control_ns``): the command stage
+        runs 1 ms before each of its ticks, so mismatch + monitor and the robot's IK never
+        share a 1 ms tick and the command is 1 ms old when the controller acts on it."""
+        if not self._connected:
             self.connect(now_ns)
         self._observe(now_ns)
-        assert self._next_control_ns is not None
+        robot = self.robot
         if self.input.holding != self._holding:
             self._holding = self.input.holding
             if self._holding:
-                self.robot.hold(now_ns)
-            elif self.robot.holding:
-                self.robot.resume(now_ns)
+                robot.hold(now_ns)
+            elif robot.holding:
+                robot.resume(now_ns)
                 # re-anchored at the held pose: it moves on no faster than the rate limit
-                st = self.robot.state()
-                self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
-                self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
-        if now_ns >= self._next_control_ns:
-            period = self.robot.control_period_ns
-            self._next_control_ns += period * max(1, (now_ns - self._next_control_ns) // period + 1)
-            self._control(now_ns, period / 1e9)
-        self.robot.update(now_ns)
-        self.measured_force_n = self.observer.measure_force(self.robot.state().force_n)
+                st = robot.state()
+                self._cmd_pos = st.tool_position_m
+                self._cmd_quat = st.tool_orientation_xyzw
+        tick_ns = robot.next_control_ns
+        if now_ns >= tick_ns - MS and tick_ns != self._commanded_tick_ns:
+            self._commanded_tick_ns = tick_ns
+            self._control(now_ns, robot.control_period_ns / 1e9)
+        robot.update(now_ns)
+        st = robot.state()
+        self.measured_force_n = self.observer.measure_force(st.force_n)
         # the robot's own controller tick (its IK on the latest command) happened in this
         # update: the command is being executed from now (a driver without a tick count: the
         # command time stands for it)
-        ticks = getattr(self.robot, "ticks", None)
+        ticks = getattr(robot, "ticks", None)
         if ticks is not None and ticks != self._robot_ticks:
             self._robot_ticks = ticks
             if self.cmd_seq >= 0 and not self._holding:
@@ -309,7 +345,20 @@ class ControlStage:
             self.measured_force_n,
         )
 
+    def set_speed_limit(self, max_speed_m_s: float) -> None:
+        """Lower (or restore) the one Cartesian speed limit at run time: the rate limit and
+        the robot's tool speed cap (never above the configured ``max_speed_m_s``)."""
+        if not 0.0 < max_speed_m_s <= self.config.max_speed_m_s:
+            raise ConfigError(
+                f"speed limit must be in (0, {self.config.max_speed_m_s}] m/s, got {max_speed_m_s}"
+            )
+        self.speed_limit_m_s = float(max_speed_m_s)
+        self.robot.set_tool_speed_limit(self.speed_limit_m_s)
+
     def _control(self, now_ns: int, dt_s: float) -> None:
+        """The command pipeline, in one representation (the command's twist over this control
+        period): mismatch target → rate limit → monitor → the command pose integrated from
+        the twist → ``robot.command``."""
         c = self.counters
         c["control_ticks"] += 1
         inp = self.input
@@ -323,39 +372,30 @@ class ControlStage:
         q_in = qt.mul(op.ee_orientation_xyzw, tool_q) if cfg.follow_orientation else tool_q
         twin = self._twin_poses(op, now_ns)
         real: dict[int, Pose] = {}
+        used = -1  # loop C: the newest true instant of a moving object this stage acts on
+        moving = self._moving
         for oid in twin:
             obs = observed.get(oid)
             if obs is not None:
                 real[oid] = Pose(obs.position_m, obs.orientation_xyzw)
+                if oid in moving and obs.true_ns > used:
+                    used = obs.true_ns
         res = self.mapper.target(op.ee_position_m, q_in, twin, real)
         self.last_mismatch = res
-        # loop C: the newest true instant of a moving object this command stage acts on
-        used = -1
-        for oid in real:
-            if self.scene.moving(oid):
-                used = max(used, observed[oid].true_ns)
         if used >= 0:
             self.uses_log.add(now_ns, used)
-        target = np.asarray(res.position_m, dtype=float)
-        quat = np.asarray(res.orientation_xyzw, dtype=float)
-        # Cartesian rate limit (also the re-anchoring after a hold)
         st = self.robot.state()
-        if self._cmd_pos is None:
-            self._cmd_pos = np.asarray(st.tool_position_m, dtype=float)
-            self._cmd_quat = np.asarray(st.tool_orientation_xyzw, dtype=float)
-        step = target - self._cmd_pos
-        max_step = cfg.max_speed_m_s * dt_s
-        n = math.sqrt(float(step[0]) ** 2 + float(step[1]) ** 2 + float(step[2]) ** 2)
-        if n > max_step:
-            step *= max_step / n
-        cmd = self._cmd_pos + step
-        # state monitor on the commanded twist (the command's own rate over this period)
+        if self._cmd_pos is None or self._cmd_quat is None:
+            self._cmd_pos = st.tool_position_m
+            self._cmd_quat = st.tool_orientation_xyzw
+        prev_pos, prev_q = self._cmd_pos, self._cmd_quat
+        # the twist toward the target: the one Cartesian rate limit (also the re-anchoring
+        # after a hold), and the rotation to the target's orientation over this period
+        vx, vy, vz = rate_limit(res.position_m, prev_pos, self.speed_limit_m_s, dt_s)
+        rx, ry, rz = qt.relative_rotvec(res.orientation_xyzw, prev_q)
+        twist = (vx, vy, vz, rx / dt_s, ry / dt_s, rz / dt_s)
         if cfg.monitor.enabled:
-            prev_pos = self._cmd_pos
-            prev_q = self._cmd_quat if self._cmd_quat is not None else quat
-            lin = (cmd - prev_pos) / dt_s
-            ang = np.asarray(qt.relative_rotvec(quat, prev_q)) / dt_s
-            mres = self.monitor.update(st.q, np.concatenate([lin, ang]), dt_s)
+            mres = self.monitor.update(st.q, np.array(twist), dt_s)
             self.last_monitor = mres
             acted = [code for code in mres.codes if code is not StatusCode.NO_WARNING]
             for code in acted:
@@ -365,11 +405,12 @@ class ControlStage:
                 c["monitor_interventions"] += 1
             self.intervening = intervening
             if intervening:
-                cmd = prev_pos + mres.twist[:3] * dt_s
-                quat = np.array(qt.mul(qt.from_rotvec(mres.twist[3:] * dt_s), prev_q))
-        self.max_command_step_m = max(
-            self.max_command_step_m, float(np.linalg.norm(cmd - self._cmd_pos))
-        )
+                twist = tuple(mres.twist.tolist())  # type: ignore[assignment]
+        cmd, quat = integrate(prev_pos, prev_q, twist, dt_s)
+        dx, dy, dz = cmd[0] - prev_pos[0], cmd[1] - prev_pos[1], cmd[2] - prev_pos[2]
+        step = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if step > self.max_command_step_m:
+            self.max_command_step_m = step
         self._cmd_pos = cmd
         self._cmd_quat = quat
         self.robot.command(cmd, quat, now_ns)

@@ -64,8 +64,11 @@ def test_th_dist_published_fit_grows_with_speed() -> None:
 
 
 def test_config_validation_names_field_and_value() -> None:
-    with pytest.raises(ConfigError, match=r"max_speed_m_s = 0\.3"):
-        validate(MonitorConfig, {"max_speed_m_s": 0.3})
+    # the one speed limit is the remote's max_speed_m_s: the monitor's own field is gone
+    with pytest.raises(ConfigError, match=r"monitor\.max_speed_m_s = 0\.2 was removed"):
+        validate(MonitorConfig, {"max_speed_m_s": 0.2})
+    with pytest.raises(ConfigError, match=r"max_speed_m_s must be in"):
+        StateMonitor(PointRobot(), MonitorConfig(), max_speed_m_s=0.3)
     with pytest.raises(ConfigError, match="det_stop"):
         validate(MonitorConfig, {"th_det": 0.01, "det_stop": 0.02})
     with pytest.raises(ConfigError, match="size_m"):
@@ -141,18 +144,15 @@ def test_free_motion_is_untouched() -> None:
     assert far.min_distance_m == math.inf and far.proximities == ()
 
 
-def test_speed_cap_and_runtime_lowering() -> None:
+def test_angular_speed_cap_and_the_linear_speed_left_to_the_rate_limit() -> None:
     m = monitor()
-    r = m.update(at_distance(0.5), [0.3, 0.4, 0, 0, 0, 0], 0.004)
-    assert np.linalg.norm(r.twist[:3]) == pytest.approx(0.25)
-    np.testing.assert_allclose(r.twist[:2] / np.linalg.norm(r.twist[:2]), [0.6, 0.8])
+    r = m.update(at_distance(0.5), [0.1, 0, 0, 0, 0, 3.0], 0.004)
+    np.testing.assert_allclose(r.twist, [0.1, 0, 0, 0, 0, 1.0])
     assert StatusCode.SPEED_LIMITED in r.codes
-    m.set_speed_limit(0.1)
-    r = m.update(at_distance(0.5), [0.3, 0.4, 0, 0, 0, 0], 0.004)
-    assert np.linalg.norm(r.twist[:3]) == pytest.approx(0.1)
-    with pytest.raises(ConfigError):
-        m.set_speed_limit(0.3)
-    assert m.counts[StatusCode.SPEED_LIMITED] == 2
+    # the Cartesian speed is limited once, before the monitor (remote_daemon.stage.rate_limit)
+    r = m.update(at_distance(0.5), [0.15, 0.2, 0, 0, 0, 0], 0.004)
+    np.testing.assert_allclose(r.twist, [0.15, 0.2, 0, 0, 0, 0])
+    assert m.counts[StatusCode.SPEED_LIMITED] == 1
 
 
 def test_only_the_approaching_component_is_scaled() -> None:
@@ -426,10 +426,6 @@ def reference_update(
     det = arm.abs_det(q)
     codes: set[StatusCode] = set()
     capped = twist.copy()
-    lin = float(np.linalg.norm(capped[:3]))
-    if lin > cfg.max_speed_m_s:
-        capped[:3] *= cfg.max_speed_m_s / lin
-        codes.add(StatusCode.SPEED_LIMITED)
     ang = float(np.linalg.norm(capped[3:]))
     if ang > cfg.max_angular_rad_s:
         capped[3:] *= cfg.max_angular_rad_s / ang
@@ -460,7 +456,7 @@ def reference_update(
                     codes.add(StatusCode.DECELERATE_FOR_SINGULARITY)
                 candidates.append(scaled)
     # collision and zones
-    cull = th_dist(cfg.max_speed_m_s, cfg.th_dist_coeffs) + cfg.cull_margin_m
+    cull = th_dist(0.25, cfg.th_dist_coeffs) + cfg.cull_margin_m
     targets = [(o, None) for o in obstacles] + [(o, z) for z, o in zones]
     constraints: list[tuple[Vec, float]] = []
     caps: list[float] = []
