@@ -259,8 +259,8 @@ class ArmKinematics:
     # ---------------------------------------------------------------- state
 
     def clip(self, q: ArrayLike) -> Vec:
-        """``q`` clipped to the joint limits."""
-        return np.clip(_as_vec(q, self.n_dof, "q"), self.lower, self.upper)
+        """``q`` clipped to the joint limits (np.clip's result; its dispatch costs 3× this)."""
+        return np.minimum(np.maximum(_as_vec(q, self.n_dof, "q"), self.lower), self.upper)
 
     def _set(self, q: ArrayLike) -> Vec:
         qv = _as_vec(q, self.n_dof, "q")
@@ -301,24 +301,28 @@ class ArmKinematics:
         """World pose of the tool point at ``q``: position (3,), quaternion xyzw (4,).
 
         The tool frame has the tool link's orientation."""
+        pos, quat = self.fk_floats(q)
+        return np.array(pos), np.array(quat)
+
+    def fk_floats(self, q: ArrayLike) -> tuple[Vec3f, Quatf]:
+        """:meth:`fk` as plain floats (the 1 kHz loops' form: no array per call)."""
         self._set(q)
         st = p.getLinkState(
             self._body, self.tool_link, computeForwardKinematics=True, physicsClientId=self._cid
         )
         lpos, lquat = st[4], st[5]
-        off = qt.rotate(lquat, self._tool_offset)
-        pos = np.array((lpos[0] + off[0], lpos[1] + off[1], lpos[2] + off[2]))
-        return pos, np.array(lquat)
+        ox, oy, oz = qt.rotate(lquat, self._tool_offset)
+        return (lpos[0] + ox, lpos[1] + oy, lpos[2] + oz), lquat
 
     # ---------------------------------------------------------------- Jacobians
 
-    def _jac_local(self, q: Vec, link: int, local_link: Vec) -> NDArray[np.float64]:
+    def _jac_local(self, q: Vec, link: int, local_link: qt.Floats) -> NDArray[np.float64]:
         """Jacobian of a point given in ``link``'s URDF frame."""
         zeros = self._zeros
         lin, ang = p.calculateJacobian(
             self._body,
             link,
-            [float(x) for x in local_link],
+            (float(local_link[0]), float(local_link[1]), float(local_link[2])),
             q.tolist(),
             zeros,
             zeros,
@@ -327,9 +331,11 @@ class ArmKinematics:
         return np.array((*lin, *ang))
 
     def jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
-        """6×n geometric Jacobian of the tool point at ``q`` (rows: v_xyz, ω_xyz)."""
-        qv = self._set(q)
-        return self._jac_local(qv, self.tool_link, self.tool_offset_m)
+        """6×n geometric Jacobian of the tool point at ``q`` (rows: v_xyz, ω_xyz).
+
+        PyBullet's calculateJacobian takes ``q`` itself and leaves the body's state alone
+        (bit-identical whatever the state: tests/test_arm.py), so no state is set here."""
+        return self._jac_local(_as_vec(q, self.n_dof, "q"), self.tool_link, self._tool_offset)
 
     def point_jacobian(
         self, q: ArrayLike, link: int, point_world: ArrayLike
@@ -351,7 +357,7 @@ class ArmKinematics:
         local = qt.inv_rotate(
             lquat, (float(pw[0]) - lpos[0], float(pw[1]) - lpos[1], float(pw[2]) - lpos[2])
         )
-        return self._jac_local(qv, link, np.asarray(local))
+        return self._jac_local(qv, link, local)
 
     def manipulability(self, q: ArrayLike) -> float:
         """Yoshikawa manipulability √det(J·Jᵀ) of the tool Jacobian."""
@@ -436,7 +442,7 @@ class ArmKinematics:
 
     def _error_vec(self, q: Vec, tpos: Vec, tquat: Vec | None) -> Vec:
         """(position error, rotation-vector error) of the tool at ``q`` toward the target."""
-        pos, quat = self.fk(q)
+        pos, quat = self.fk_floats(q)
         rx = ry = rz = 0.0
         if tquat is not None:
             rx, ry, rz = qt.relative_rotvec(tquat, quat)

@@ -54,7 +54,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from functools import partial
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import fcl
 import numpy as np
@@ -616,7 +616,8 @@ class StateMonitor:
         self._bounds_key: tuple[int, ...] | None = None
         self._bounds: _Bounds | None = None
         self._radii: list[float] = []
-        self._reach2: NDArray[np.float64] = np.zeros((0, 0))
+        self._reach2_rows: list[list[float]] = []
+        self._bounds_floats: list[tuple[Any, ...]] = []
         self._far: dict[int, _FarPair] = {}
         self._far_shape = (0, 0)
         self._near_key: tuple[bytes, tuple[int, ...]] | None = None
@@ -652,9 +653,19 @@ class StateMonitor:
         """The targets' broad-phase data, rebuilt only when one of them has moved."""
         key = tuple(o.version for o, _ in self._targets)
         if self._bounds is None or key != self._bounds_key:
-            self._bounds = _Bounds.of([o for o, _ in self._targets])
+            self._bounds = bounds = _Bounds.of([o for o, _ in self._targets])
             self._bounds_key = key
             self._radii = []
+            # per target: Rᵀ's rows (R's columns), R ᵀp + m and the half extents, as floats
+            frames = []
+            for t in range(len(self._targets)):
+                cols = bounds.rot_cols[:, 3 * t : 3 * t + 3].T.tolist()
+                o0, o1, o2 = bounds.offset[t].tolist()
+                h0, h1, h2 = bounds.half[t].tolist()
+                frames.append(
+                    (tuple(cols[0]), tuple(cols[1]), tuple(cols[2]), o0, o1, o2, h0, h1, h2)
+                )
+            self._bounds_floats = frames
         return self._bounds
 
     def _abs_det(self, q: Vec, jac: NDArray[np.float64]) -> float:
@@ -806,19 +817,39 @@ class StateMonitor:
     def _candidate_pairs(self, bodies: Sequence[_BodyLike]) -> list[int]:
         """Indices b·T + t of the (body, target) pairs the broad phase cannot rule out: the
         distance from the body's bounding-sphere centre to the target's bounding box (in the
-        target's frame), less both radii, is a lower bound on their distance."""
+        target's frame), less both radii, is a lower bound on their distance. Plain floats:
+        a few bodies against a few targets (numpy's per-call cost was most of it)."""
         bounds = self._target_bounds()
         radii = [b.radius_m for b in bodies]
         if radii != self._radii:
             # squared (cull + inflate + radius): the comparison needs no square root
-            reach = self._cull_m + 1e-9 + bounds.inflate[None, :] + np.array(radii, float)[:, None]
-            self._radii, self._reach2 = radii, reach * reach
-        centers = np.array([b.center for b in bodies], dtype=float).reshape(-1, 3)
-        # every centre in every target's frame at once: c·[R₁ R₂ …] − (Rᵀp + m)
-        local = (centers @ bounds.rot_cols).reshape(len(bodies), -1, 3) - bounds.offset
-        gap = np.maximum(np.abs(local) - bounds.half, 0.0)
-        near = ((gap * gap).sum(axis=2) <= self._reach2).ravel().tolist()
-        return [k for k, flag in enumerate(near) if flag]
+            base = self._cull_m + 1e-9
+            self._radii = radii
+            self._reach2_rows = [
+                [(base + inflate + r) ** 2 for inflate in bounds.inflate.tolist()] for r in radii
+            ]
+        frames = self._bounds_floats
+        out: list[int] = []
+        k = 0
+        for body, reach2 in zip(bodies, self._reach2_rows, strict=True):
+            c = body.center
+            cx, cy, cz = float(c[0]), float(c[1]), float(c[2])
+            for (r0, r1, r2, o0, o1, o2, h0, h1, h2), limit in zip(frames, reach2, strict=True):
+                # the centre in the target's frame, less the box's half extents (0 inside)
+                gx = abs(cx * r0[0] + cy * r0[1] + cz * r0[2] - o0) - h0
+                gy = abs(cx * r1[0] + cy * r1[1] + cz * r1[2] - o1) - h1
+                gz = abs(cx * r2[0] + cy * r2[1] + cz * r2[2] - o2) - h2
+                gap2 = 0.0
+                if gx > 0.0:
+                    gap2 += gx * gx
+                if gy > 0.0:
+                    gap2 += gy * gy
+                if gz > 0.0:
+                    gap2 += gz * gz
+                if gap2 <= limit:
+                    out.append(k)
+                k += 1
+        return out
 
     def _still_far(self, k: int, body: _BodyLike, obstacle: Obstacle) -> bool:
         """Whether pair ``k``, found beyond the culling range before, is provably still there:

@@ -160,8 +160,8 @@ class CompliantMarker:
 
     def contact(
         self,
-        tip_m: Vec,
-        axis: Vec,
+        tip_m: qt.Floats,
+        axis: qt.Floats,
         board: tuple[Vec, Vec, Vec] | None,
     ) -> MarkerContact:
         """Contact of the uncompressed tip ``tip_m`` (``axis``: unit, flange → tip) with the
@@ -296,9 +296,9 @@ class SimRobot(RobotDriver):
             raise DeviceError("SimRobot: command after close")
         if self._holding:
             return
-        pos = np.asarray(position_m, dtype=float).reshape(3)
-        quat = np.asarray(orientation_xyzw, dtype=float).reshape(4)
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+        pos = np.array(position_m, dtype=float).reshape(3)
+        quat = np.array(orientation_xyzw, dtype=float).reshape(4)
+        if not all(map(math.isfinite, (*pos.tolist(), *quat.tolist()))):
             raise DeviceError(f"SimRobot: non-finite target {pos}, {quat}")
         self._target = (pos, quat / np.linalg.norm(quat))
 
@@ -405,20 +405,21 @@ class SimRobot(RobotDriver):
         return np.asarray(np.clip(v, -vmax, vmax), dtype=float)
 
     def _measure(self, now_ns: int) -> RobotState:
-        pos, quat = self.arm.fk(self._q)
-        axis = np.array(qt.rotate(quat, (0.0, 0.0, 1.0)))  # flange → tip (the tool link's +z)
+        # plain floats: this runs every 1 ms tick (numpy on 3-vectors costs ~1 µs a call)
+        pos, quat = self.arm.fk_floats(self._q)
+        axis = qt.rotate(quat, (0.0, 0.0, 1.0))  # flange → tip (the tool link's +z)
         if self._jac_lin is None:
             self._jac_lin = self.arm.jacobian(self._q)[:3]
-        vel = self._jac_lin @ self._qd
+        vx, vy, vz = (self._jac_lin @ self._qd).tolist()
         board = self.world.board_surface(now_ns) if self.world is not None else None
         c = self.marker.contact(pos, axis, board)
         self._contact = c
         return RobotState(
             now_ns,
             self._q.copy(),
-            (float(pos[0]), float(pos[1]), float(pos[2])),
-            (float(quat[0]), float(quat[1]), float(quat[2]), float(quat[3])),
-            (float(vel[0]), float(vel[1]), float(vel[2])),
+            pos,
+            (quat[0], quat[1], quat[2], quat[3]),
+            (vx, vy, vz),
             c.force_n,
             (0.0, 0.0, 0.0),
             self._holding,
