@@ -57,7 +57,7 @@ from shared.arrivals import ArrivalLog
 from shared.binding import Announce, PeerBinding
 from shared.deadband import ObjectDeadband
 from shared.errors import TransportError, WireError
-from shared.eventlog import EventLog
+from shared.eventlog import EventLog, IntRing
 from shared.jitter import JitterBuffer, PushResult
 from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats, overload_values
@@ -100,9 +100,21 @@ HOLD_DISENGAGED = "disengaged"  # the operator's samples say engaged = false
 HOLD_UNBOUND = "no operator"  # the bound operator left (SessionStop); none has bound since
 DOMAIN = "remote"
 RELEASED_ROWS = 131_072  # ≈ 130 s of 1 kHz operator samples
+# a published state older than this is predicted no further: a stage that far behind has
+# stopped stepping (starved or gone), and its robot is holding (stage_proc's input rule)
+STATE_PREDICT_MAX_NS = 10 * MS
+STATE_AGE_KEPT = 65_536  # the last ~65 s of published state ages (stats)
 
 
 SAMPLE_VALUES = 2000  # latencies exported per loop for CDFs
+
+
+def _percentiles_ms(values_ns: np.ndarray) -> dict[str, float | None]:
+    """p50 / p99 / max of nanosecond values, in ms (None without values)."""
+    if len(values_ns) == 0:
+        return {"p50": None, "p99": None, "max": None}
+    p50, p99 = np.percentile(values_ns, [50, 99]) / 1e6
+    return {"p50": float(p50), "p99": float(p99), "max": float(values_ns.max() / 1e6)}
 
 
 def _spread(values: np.ndarray, n: int) -> np.ndarray:
@@ -199,6 +211,8 @@ class RemoteCore:
         # joined by bench.loops with the stage's commands and robot ticks and the operator's
         # twin inputs
         self.released_log = EventLog(5, RELEASED_ROWS)
+        # per published sample, how old the stage's state was (this tick − its step)
+        self.state_age_ns = IntRing(STATE_AGE_KEPT)
         self._prev_tick_ns: int | None = None
         self._period_max_ns = 0
         self.counters: dict[str, int] = dict.fromkeys(
@@ -529,18 +543,34 @@ class RemoteCore:
     def _publish(self, now_ns: int) -> None:
         st = self.stage.state()
         vel = self.config.publish_velocities
+        # the stage's state is from its last step (in its own process: 1-2 ms before this
+        # tick, more when it was descheduled), the sample says "at send_ns": predicted there
+        # with its velocities. Stamped with the tick but carrying older poses, samples
+        # showed the tool at 0.44 m/s over 20 ms under load while its true speed stayed
+        # within the 0.25 m/s cap (the fuzz bench); inline (state of this tick) it is 0
+        age_ns = now_ns - st.now_ns
+        self.state_age_ns.append(age_ns)
+        dt = min(max(age_ns, 0), STATE_PREDICT_MAX_NS) / 1e9
+        ee = st.tool_position_m
+        if dt > 0.0:
+            v = st.tool_velocity_m_s
+            ee = (ee[0] + v[0] * dt, ee[1] + v[1] * dt, ee[2] + v[2] * dt)
         objs = []
         keep = self._deadband.keep
         for oid, obs in self.stage.observed_objects().items():
             s = self.scene.objects[oid]
             version = kin_version(s.version)
-            if not keep(oid, version, obs.position_m, obs.orientation_xyzw, now_ns):
+            pos = obs.position_m
+            if dt > 0.0:
+                ov = obs.velocity_m_s
+                pos = (pos[0] + ov[0] * dt, pos[1] + ov[1] * dt, pos[2] + ov[2] * dt)
+            if not keep(oid, version, pos, obs.orientation_xyzw, now_ns):
                 continue  # unchanged: the operator holds its last pose (shared.deadband)
             objs.append(
                 ObjectState(
                     oid,
                     version,
-                    obs.position_m,
+                    pos,
                     obs.orientation_xyzw,
                     obs.velocity_m_s if vel else None,
                 )
@@ -555,7 +585,7 @@ class RemoteCore:
             now_ns,
             self._echo_seq,
             int(hold_us),
-            st.tool_position_m,
+            ee,
             st.tool_orientation_xyzw,
             force,
             None,
@@ -743,6 +773,7 @@ class RemoteCore:
             # CPU (its process descheduled behind real-time work) holds the robot, and this
             # is the figure that says so
             "controller_rate_hz": self._measured_rate(counters["control_ticks"]),
+            "state_age_ms": _percentiles_ms(self.state_age_ns.values()),
         }
         if self.period_stats is not None:
             s = self.period_stats.summary()

@@ -341,3 +341,90 @@ def test_the_view_gets_the_urdf_once_and_the_joint_positions_each_frame() -> Non
         assert len(view.of("point")) == len(frames)  # the tool
     finally:
         core.close()
+
+
+class _LaggingStage:
+    """The real in-process stage, but its state and observations are ``lag_ns`` older than
+    the tick that publishes them (as a stage in its own process is), with known
+    velocities."""
+
+    def __init__(self, stage: object, lag_ns: int, ee_v: tuple[float, float, float]) -> None:
+        self._stage = stage
+        self.lag_ns = lag_ns
+        self.ee_v = ee_v
+        self.now_ns = 0
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._stage, name)
+
+    def step(self, now_ns: int) -> None:
+        self.now_ns = now_ns
+        self._stage.step(now_ns)  # type: ignore[attr-defined]
+
+    def state(self) -> object:
+        from dataclasses import replace
+
+        st = self._stage.state()  # type: ignore[attr-defined]
+        return replace(st, now_ns=self.now_ns - self.lag_ns, tool_velocity_m_s=self.ee_v)
+
+    def observed_objects(self) -> dict[int, object]:
+        from dataclasses import replace
+
+        obs = self._stage.observed_objects()  # type: ignore[attr-defined]
+        self.handed = {oid: o.position_m for oid, o in obs.items()}
+        return {oid: replace(o, velocity_m_s=(0.0, 0.05, 0.0)) for oid, o in obs.items()}
+
+
+def test_a_published_state_older_than_its_tick_is_predicted_to_the_send_time() -> None:
+    """A sample stamped with its tick carries the pose at that tick: a 3 ms old state moving
+    at a known velocity is published 3 ms further along (tool and objects), and the state's
+    age is in the stats; a state of the tick itself (inline, as in the simulated sessions)
+    is published as it is."""
+    net, core = make(0.0)
+    keys = Keys(SESSION)
+    node = net.node("op")  # type: ignore[attr-defined]
+    rx = RingInbox(maxlen=64)
+    node.subscribe(keys.remote_kinematics, rx)
+    lag = _LaggingStage(core.stage, 3 * MS, (0.1, -0.2, 0.05))
+    core.stage = lag  # type: ignore[assignment]
+    core._inline = False  # publish first in the tick, as with a stage process
+    for k in range(30):
+        net.deliver_due(k * MS)  # type: ignore[attr-defined]
+        core.tick(k * MS)
+    net.deliver_due(30 * MS)  # type: ignore[attr-defined]
+    got = [decode_remote(r.payload) for r in rx.drain()]
+    last = got[-1]
+    # the sample of tick 29 read the state stepped in tick 28 (publish first): lagged by the
+    # fake's 3 ms on top → predicted over (29 − (28 − 3)) ms = 4 ms with ee_v
+    assert last.send_ns == 29 * MS
+    age_s = (29 * MS - (28 * MS - 3 * MS)) / 1e9
+    prev = core.stage._stage.robot.state()  # same pose (holding: no operator)
+    want = np.add(prev.tool_position_m, np.multiply(lag.ee_v, age_s))
+    assert np.allclose(last.ee_position_m, want, atol=6e-6)
+    # every object of the last sample: its observation as handed over, 4 ms further along
+    assert last.objects
+    for o in last.objects:
+        seen = lag.handed[o.object_id]
+        assert o.position_m[1] == pytest.approx(seen[1] + 0.05 * age_s, abs=6e-6)
+        assert o.position_m[0] == pytest.approx(seen[0], abs=6e-6)
+    ages = core.stats()["state_age_ms"]
+    assert ages["p50"] == pytest.approx(4.0) and ages["max"] == pytest.approx(4.0)
+    core.close()
+
+
+def test_an_inline_state_is_published_as_it_is() -> None:
+    net, core = make(0.0)
+    keys = Keys(SESSION)
+    node = net.node("op")  # type: ignore[attr-defined]
+    rx = RingInbox(maxlen=64)
+    node.subscribe(keys.remote_kinematics, rx)
+    for k in range(10):
+        net.deliver_due(k * MS)  # type: ignore[attr-defined]
+        core.tick(k * MS)
+    net.deliver_due(10 * MS)  # type: ignore[attr-defined]
+    last = decode_remote(rx.drain()[-1].payload)
+    st = core.stage.state()
+    assert np.allclose(last.ee_position_m, st.tool_position_m, atol=6e-6)
+    ages = core.stats()["state_age_ms"]
+    assert ages["max"] == 0.0
+    core.close()
