@@ -197,6 +197,13 @@ def summary_lines(res: Any, score: dict[str, float], loops: dict[str, float]) ->
         f"{_fmt(op_p.get('step_p99_us'), ' µs', 0)}, remote {_fmt(rem_p.get('step_p50_us'), '', 0)}"
         f" / {_fmt(rem_p.get('step_p99_us'), ' µs', 0)}"
     )
+    age = rem.get("state_age_ms") or {}
+    lines.append(
+        f"robot controller: {_fmt(rem.get('controller_rate_hz'), ' Hz', 1)} measured of "
+        f"{_fmt(rem.get('controller_hz'), ' Hz', 0)}; its state when published p50 / p99 / max "
+        f"{_fmt(age.get('p50'), '', 2)} / {_fmt(age.get('p99'), '', 2)} / "
+        f"{_fmt(age.get('max'), ' ms', 2)} old (predicted to the send time)"
+    )
     return lines
 
 
