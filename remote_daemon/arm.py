@@ -39,6 +39,7 @@ import pybullet as p
 import pybullet_data
 import trimesh
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 from scipy.spatial.transform import Rotation
 
 from shared import quat as qt
@@ -408,7 +409,7 @@ class ArmKinematics:
             ):
                 break
             jac = self.jacobian(q)[:rows]
-            dq = jac.T @ np.linalg.solve(jac @ jac.T + damping, err[:rows])
+            dq = jac.T @ _solve(jac @ jac.T + damping, err[:rows])
             q = self.clip(q + dq)
             err = self._error_vec(q, tpos, tquat)
         return q
@@ -469,7 +470,9 @@ class ArmKinematics:
             ox, oy, oz = qt.rotate(cquat, local_pos)
             wpos = np.array((cpos[0] + ox, cpos[1] + oy, cpos[2] + oz))
             x, y, z, w = qt.mul(cquat, local_quat)
-            obj.setTransform(fcl.Transform(np.array((w, x, y, z)), wpos))  # fcl: (w, x, y, z)
+            # fcl: (w, x, y, z); the two setters are one Transform's work without making one
+            obj.setTranslation(wpos)
+            obj.setQuatRotation(np.array((w, x, y, z)))
             out.append(CollisionBody(name, link, obj, wpos, radius))
         return out
 
@@ -496,6 +499,13 @@ class ArmKinematics:
                 )
             )
         self._collision_plan = (carriers, plan)
+
+
+def _solve(a: NDArray[np.float64], b: Vec) -> Vec:
+    """``a⁻¹·b`` by LAPACK's dgesv directly (numpy's solve is the same LU at 5× the call cost;
+    the two round differently in the last bit now and then); a singular ``a``: numpy's."""
+    _, _, x, info = lapack.dgesv(a, b)
+    return np.asarray(x if info == 0 else np.linalg.solve(a, b), dtype=float)
 
 
 def _err_norm(err: Vec, start: int) -> float:

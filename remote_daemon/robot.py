@@ -395,14 +395,25 @@ class SimRobot(RobotDriver):
         amax = self.config.joint_accel_limit_rad_s2
         prev = self._q_des_prev
         self._q_des_prev = q_des.copy()
-        ff = np.zeros_like(q) if prev is None or self._holding else (q_des - prev) / dt
-        ff = np.clip(ff, -vmax, vmax)
-        rel = q_des - q - ff * dt
         adt = amax * dt
-        brake = adt * (np.sqrt(0.25 + 2.0 * np.abs(rel) / (adt * dt)) - 0.5)
-        v = ff + np.clip(rel / dt, -brake, brake)
-        v = np.clip(v, qd_prev - adt, qd_prev + adt)
-        return np.asarray(np.clip(v, -vmax, vmax), dtype=float)
+        adt_dt = adt * dt
+        des = q_des.tolist()
+        # per joint on plain floats: the same IEEE operations as numpy's, without its per-call
+        # cost on 6-vectors
+        ffs = (
+            [0.0] * len(des)
+            if prev is None or self._holding
+            else ([(a - b) / dt for a, b in zip(des, prev.tolist(), strict=True)])
+        )
+        out: list[float] = []
+        for d, qj, ff, vp in zip(des, q.tolist(), ffs, qd_prev.tolist(), strict=True):
+            ff = min(max(ff, -vmax), vmax)
+            rel = d - qj - ff * dt
+            brake = adt * (math.sqrt(0.25 + 2.0 * abs(rel) / adt_dt) - 0.5)
+            v = ff + min(max(rel / dt, -brake), brake)
+            v = min(max(v, vp - adt), vp + adt)
+            out.append(min(max(v, -vmax), vmax))
+        return np.array(out)
 
     def _measure(self, now_ns: int) -> RobotState:
         # plain floats: this runs every 1 ms tick (numpy on 3-vectors costs ~1 µs a call)
