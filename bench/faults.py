@@ -243,6 +243,17 @@ class Probe:
             return None
         return upto[-1] - before[-1]
 
+    def status_max(self, key: str, start_ns: int, end_ns: int) -> float | None:
+        """The largest value of ``key`` in the remote's Status messages that arrived in
+        [start, end] and the one after (each covers the period before it); None without."""
+        with self._lock:
+            pts = [(t, v[key]) for t, v in self.rem_status if key in v]
+        vals = [x for t, x in pts if start_ns <= t <= end_ns]
+        later = [x for t, x in pts if t > end_ns]
+        if later:
+            vals.append(later[0])
+        return max(vals) if vals else None
+
     def samples(self) -> tuple[list[tuple[int, bool]], list[tuple[int, bool, float, float, float]]]:
         with self._lock:
             return list(self.op), list(self.rem)
@@ -1176,7 +1187,11 @@ class Campaign:
 
         box = RemoteConfig.model_fields["plausibility"].default
         end = time.monotonic_ns()
+        tool = self.probe.status_max("tool_speed_max_m_s", t0, end)
         row.update(
+            # the robot's own: its tool over 20 ms on its measurement times (Status)
+            tool_speed_max_m_s=None if tool is None else round(tool, 4),
+            # through the wire: the samples' poses on their send stamps
             ee_speed_max_m_s=ee_speed_max_m_s(rem, t0, end),
             ee_speed_max_100ms_m_s=ee_speed_max_m_s(rem, t0, end, 100 * MS),
             ee_speed_limit_m_s=RemoteConfig.model_fields["max_speed_m_s"].default,
@@ -1363,6 +1378,7 @@ def metrics_of(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
             vals("displacement_mm", lambda r: is_fuzz(r) and not own(r))
         ),
         "own_identity_fuzz_displacement_mm": worst(vals("displacement_mm", own)),
+        "own_identity_tool_speed_max_m_s": worst(vals("tool_speed_max_m_s", own)),
         "own_identity_ee_speed_max_m_s": worst(vals("ee_speed_max_m_s", own)),
         "own_identity_ee_speed_max_100ms_m_s": worst(vals("ee_speed_max_100ms_m_s", own)),
         "fuzz_command_speed_max_m_s": worst(vals("command_speed_max_m_s", is_fuzz)),
@@ -1450,8 +1466,10 @@ def markdown_lines(result: dict[str, Any]) -> list[str]:
                 f"{r.get('remote_missed_per_s_during')}/s during; "
                 f"{r.get('remote_holds_during')} holds during "
                 f"({r.get('remote_holding_total_ms')} ms holding in all); the robot's "
-                f"end effector at most {r.get('ee_speed_max_m_s')} m/s over 20 ms, "
-                f"{r.get('ee_speed_max_100ms_m_s')} m/s over 100 ms, its fastest command "
+                f"tool at most {r.get('tool_speed_max_m_s')} m/s over 20 ms as the robot "
+                f"measured it; through the wire (poses on their send stamps) "
+                f"{r.get('ee_speed_max_m_s')} m/s over 20 ms, "
+                f"{r.get('ee_speed_max_100ms_m_s')} m/s over 100 ms; its fastest command "
                 f"all session {r.get('command_speed_max_m_s')} m/s (the command's limit "
                 f"{r.get('ee_speed_limit_m_s')} m/s); {r.get('ee_outside_workspace')} samples "
                 "outside the workspace.",

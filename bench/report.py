@@ -87,10 +87,11 @@ TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
             "the remote never commanded its robot faster than its 0.25 m/s limit",
         ),
         (
-            "own_identity_ee_speed_max_m_s",
+            "own_identity_tool_speed_max_m_s",
             "<=",
-            0.275,
-            "under the operator's own tag the end effector ≤ 0.25 m/s + 10 % (over 20 ms)",
+            0.2501,
+            "under the operator's own tag the tool ≤ 0.25 m/s over any 20 ms, as the robot "
+            "measured it (the samples' send stamps read faster: their poses are older)",
         ),
         (
             "fuzz_ee_outside_workspace",

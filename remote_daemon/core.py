@@ -63,6 +63,7 @@ from shared.keys import Keys, instance_tag
 from shared.loop import PeriodStats, overload_values
 from shared.plausibility import PlausibilityGate
 from shared.ratelimit import TokenBucket
+from shared.speedmeter import SpeedMeter
 from shared.transport import DataClass, FifoInbox, RingInbox, Transport
 from shared.viz import VizSink
 from shared.wire.kinematic import (
@@ -213,6 +214,9 @@ class RemoteCore:
         self.released_log = EventLog(5, RELEASED_ROWS)
         # per published sample, how old the stage's state was (this tick − its step)
         self.state_age_ns = IntRing(STATE_AGE_KEPT)
+        # the tool's fastest speed over 20 ms as the robot moved (the cap's own check), per
+        # Status period and over the session
+        self.tool_speed = SpeedMeter()
         self._prev_tick_ns: int | None = None
         self._period_max_ns = 0
         self.counters: dict[str, int] = dict.fromkeys(
@@ -550,6 +554,7 @@ class RemoteCore:
         # within the 0.25 m/s cap (the fuzz bench); inline (state of this tick) it is 0
         age_ns = now_ns - st.now_ns
         self.state_age_ns.append(age_ns)
+        self.tool_speed.add(st.now_ns, st.tool_position_m)  # on the robot's own timeline
         dt = min(max(age_ns, 0), STATE_PREDICT_MAX_NS) / 1e9
         ee = st.tool_position_m
         if dt > 0.0:
@@ -610,6 +615,7 @@ class RemoteCore:
             lost=js.lost,
         )
         values.update(overload)
+        values["tool_speed_max_m_s"] = self.tool_speed.take_period_max()
         if self.binding.tag is not None:
             # which operator this remote follows (a rejected one recognises it is not)
             values["bound_instance_tag"] = float(self.binding.tag)
@@ -774,6 +780,7 @@ class RemoteCore:
             # is the figure that says so
             "controller_rate_hz": self._measured_rate(counters["control_ticks"]),
             "state_age_ms": _percentiles_ms(self.state_age_ns.values()),
+            "tool_speed_max_m_s": self.tool_speed.max_m_s,
         }
         if self.period_stats is not None:
             s = self.period_stats.summary()

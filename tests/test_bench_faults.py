@@ -200,7 +200,8 @@ def test_metrics_of_router_own_identity_and_soak_rows() -> None:
         {"case": "fuzz 5 msgs (random+spoofed)", "survived": True, "displacement_mm": 0.0,
          "ee_speed_max_m_s": 0.001, "ee_speed_limit_m_s": 0.25, "ee_outside_workspace": 0},
         {"case": "fuzz 5 msgs (mutated+replayed+implausible)", "survived": True,
-         "displacement_mm": 12.0, "ee_speed_max_m_s": 0.2, "ee_speed_limit_m_s": 0.25,
+         "displacement_mm": 12.0, "ee_speed_max_m_s": 0.2, "tool_speed_max_m_s": 0.19,
+         "ee_speed_limit_m_s": 0.25,
          "ee_outside_workspace": 0},
         {"case": "soak 600 s", "survived": True, "remote_growth_mb": 1.5,
          "remote_slope_mb_per_min": 0.1, "operator_growth_mb": 20.0,
@@ -214,7 +215,29 @@ def test_metrics_of_router_own_identity_and_soak_rows() -> None:
     assert m["foreign_fuzz_displacement_mm"] == 0.0
     assert m["own_identity_fuzz_displacement_mm"] == 12.0
     assert m["own_identity_ee_speed_max_m_s"] == 0.2 and m["fuzz_ee_outside_workspace"] == 0
+    assert m["own_identity_tool_speed_max_m_s"] == 0.19
     assert m["soak_operator_slope_mb_per_min"] == 2.3 and m["soak_remote_growth_mb"] == 1.5
     text = "\n".join(markdown_lines({"rows": rows}))
     assert "Router restart (0.0 s down" in text
     assert "| operator RSS MB | 90.0 | - |" in text and "inside the operator's identity" in text
+
+
+def test_probe_status_max_covers_the_window_and_the_status_after_it() -> None:
+    """The robot-side tool speed comes from the remote's Status messages: each carries the
+    fastest speed of the period before it, so the window's own ones and the next count."""
+    import threading
+
+    from bench.faults import Probe
+
+    probe = object.__new__(Probe)  # the reading side only: no Zenoh session
+    probe._lock = threading.Lock()
+    probe.rem_status = [
+        (5, {"tool_speed_max_m_s": 0.9}),  # before the window
+        (10, {"tool_speed_max_m_s": 0.1}),
+        (20, {"tool_speed_max_m_s": 0.2, "other": 1.0}),
+        (30, {"tool_speed_max_m_s": 0.15}),  # the first after: covers the window's end
+        (40, {"tool_speed_max_m_s": 0.8}),  # later still: not counted
+    ]
+    assert probe.status_max("tool_speed_max_m_s", 10, 25) == 0.2
+    assert probe.status_max("tool_speed_max_m_s", 21, 25) == 0.15
+    assert probe.status_max("missing", 0, 100) is None

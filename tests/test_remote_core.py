@@ -72,6 +72,8 @@ def test_drawing_on_moving_board_with_100ms_delay() -> None:
     assert 0.5 < on["force_mean_n"] < 5.0  # k_tool · press depth ≈ 1000 · 0.002
     st = core_on.stats()
     assert st["counters"]["malformed_dropped"] == 0
+    # the tool moved (drawing at 0.1 m/s, faster between strokes) and never beyond the cap
+    assert 0.05 < st["tool_speed_max_m_s"] <= 0.25
     assert st["loop_c_ms"]["count"] > 0
     # no measurement delay: only the wait for the next 250 Hz controller tick (0 … 3 ms)
     assert st["loop_c_ms"]["mean"] == pytest.approx(1.5, abs=0.3)
