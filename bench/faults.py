@@ -1191,7 +1191,9 @@ class Campaign:
         row.update(
             # the robot's own: its tool over 20 ms on its measurement times (Status)
             tool_speed_max_m_s=None if tool is None else round(tool, 4),
-            # through the wire: the samples' poses on their send stamps
+            # on the remote's key: the samples' poses on their send stamps, the fuzzer's own
+            # forged remote samples (mutated, replayed under the remote's tag) among them, so
+            # this reads faster than the robot moved (0.42 vs 0.245 m/s in one run)
             ee_speed_max_m_s=ee_speed_max_m_s(rem, t0, end),
             ee_speed_max_100ms_m_s=ee_speed_max_m_s(rem, t0, end, 100 * MS),
             ee_speed_limit_m_s=RemoteConfig.model_fields["max_speed_m_s"].default,
@@ -1467,7 +1469,8 @@ def markdown_lines(result: dict[str, Any]) -> list[str]:
                 f"{r.get('remote_holds_during')} holds during "
                 f"({r.get('remote_holding_total_ms')} ms holding in all); the robot's "
                 f"tool at most {r.get('tool_speed_max_m_s')} m/s over 20 ms as the robot "
-                f"measured it; through the wire (poses on their send stamps) "
+                f"measured it; on the remote's key as the probe saw it (poses on their send "
+                f"stamps, the fuzzer's own forged remote samples among them) "
                 f"{r.get('ee_speed_max_m_s')} m/s over 20 ms, "
                 f"{r.get('ee_speed_max_100ms_m_s')} m/s over 100 ms; its fastest command "
                 f"all session {r.get('command_speed_max_m_s')} m/s (the command's limit "
