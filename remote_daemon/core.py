@@ -778,7 +778,9 @@ class RemoteCore:
             # the controller's measured rate over the session: a robot controller starved of
             # CPU (its process descheduled behind real-time work) holds the robot, and this
             # is the figure that says so
-            "controller_rate_hz": self._measured_rate(counters["control_ticks"]),
+            "controller_rate_hz": self._measured_rate(
+                counters["control_ticks"], res.get("connected_s")
+            ),
             "state_age_ms": _percentiles_ms(self.state_age_ns.values()),
             "tool_speed_max_m_s": self.tool_speed.max_m_s,
         }
@@ -790,9 +792,12 @@ class RemoteCore:
             }
         return out
 
-    def _measured_rate(self, ticks: int) -> float | None:
-        """``ticks`` over the time from the first to the latest tick of this loop, per
-        second (None before a second tick)."""
+    def _measured_rate(self, ticks: int, span_s: float | None = None) -> float | None:
+        """``ticks`` per second over ``span_s`` (the stage process's own running time), or
+        else over the time from the first to the latest tick of this loop (an inline stage
+        connects in the first tick); None without a span."""
+        if span_s is not None:
+            return ticks / span_s if span_s > 0 else None
         start, last = self._started_ns, self._prev_tick_ns
         if start is None or last is None or last <= start:
             return None

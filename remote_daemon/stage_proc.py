@@ -427,6 +427,7 @@ class _Runner:
         self._res = Slot(d / "results", RESULTS_BYTES, create=False)
         self._ppid = os.getppid()
         self._connected = False
+        self._connected_ns: int | None = None
         self._stats_done = 0
         self._last_input_ns: int | None = None
         self._input = StageInput()
@@ -458,11 +459,18 @@ class _Runner:
             self._last_input_ns = now_ns
             if connect_ns is not None and not self._connected:
                 self._connected = True
+                self._connected_ns = now_ns
                 self.scene.start(connect_ns)
                 self.stage.connect(now_ns)
             if stats_req > self._stats_done:
                 self._stats_done = stats_req
-                self._res.write({"req": stats_req, "results": self.stage.results()})
+                res = self.stage.results()
+                # how long the controller has been running here: its measured rate is its
+                # control ticks over this, not over the daemon's (longer) run
+                res["connected_s"] = (
+                    (now_ns - self._connected_ns) / 1e9 if self._connected_ns else None
+                )
+                self._res.write({"req": stats_req, "results": res})
         if not self._connected:
             return
         # the daemon stopped handing inputs over (stuck, or gone): hold the robot

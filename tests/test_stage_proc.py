@@ -76,6 +76,9 @@ def test_a_stage_process_follows_holds_when_its_daemon_stalls_and_stops() -> Non
         assert not stage.state().holding  # inputs again: it follows again
         res = stage.results()
         assert res["counters"]["commands"] > 300 and len(res["loop_b_commands"]) > 300
+        # its own running time (1.5 + 0.3 + 0.2 s driven), for its measured controller rate
+        assert 1.9 < res["connected_s"] < 10.0
+        assert res["counters"]["control_ticks"] / res["connected_s"] > 100.0  # of 250 Hz
     finally:
         stage.close()
     assert stage._proc.poll() == 0  # a clean exit
