@@ -490,10 +490,34 @@ class _Runner:
             self.stop = True
 
 
+AUTOGROUP = Path("/proc/self/autogroup")
+
+
+def _own_autogroup(value: int) -> bool:
+    """With the kernel's autogroup scheduling on (the default of desktop distributions),
+    CFS shares the CPU between *sessions* first and applies nice values only within one: a
+    nice −10 stage beside three nice-19 processes of another session ran its controller at
+    99 Hz of 250 (measured; the drawing strayed 27 mm). So the stage opens a session of its
+    own (it ignores SIGINT anyway: its daemon stops it) and gives that session's group the
+    nice value. Returns whether it did; without autogroup (or refused) nothing changes."""
+    if not AUTOGROUP.exists():
+        return False
+    try:
+        if os.getsid(0) != os.getpid():
+            os.setsid()
+        AUTOGROUP.write_text(f"{value}\n")
+    except OSError as err:
+        log.warning("stage: no autogroup of its own (%s): other sessions' load shares its CPU", err)
+        return False
+    return True
+
+
 def _set_nice(value: int) -> None:
-    """This thread's (and every thread it starts') nice value; refused: a warning."""
+    """This thread's (and every thread it starts') nice value, and its session's scheduling
+    group's (:func:`_own_autogroup`); refused: a warning."""
     if value == 0:
         return
+    _own_autogroup(value)
     try:
         os.setpriority(os.PRIO_PROCESS, 0, value)
     except OSError as err:
@@ -534,10 +558,12 @@ def main(argv: list[str] | None = None) -> int:
             loop.stop()
 
     def on_start() -> None:
-        if loop_thread_setup(rt):
-            loop.coarse_margin_ns = 0
+        loop_thread_setup(rt)
 
-    loop = DeadlineLoop(1_000_000, step, on_start=on_start)
+    # one sleep per period, no short sleeps before the deadline: the stage needs to run every
+    # millisecond, not at its microsecond (the 250 Hz controller ticks on the robot's own
+    # schedule), and the short sleeps cost 6-8 % of a core in the normal class
+    loop = DeadlineLoop(1_000_000, step, on_start=on_start, coarse_margin_ns=0)
     runner.ready()
     with interpreter_tuning(rt):
         try:

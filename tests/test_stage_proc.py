@@ -156,3 +156,28 @@ def test_the_hand_off_keeps_what_the_stage_and_the_core_use() -> None:
     assert got.state.tool_position_m == st.tool_position_m and got.state.in_contact
     np.testing.assert_array_equal(got.state.q, st.q)
     assert got.contact == c and got.cmd_seq == 41 and got.monitor_counts == {"SPEED_LIMITED": 3}
+
+
+@pytest.mark.skipif(
+    not Path("/proc/self/autogroup").exists(), reason="kernel without autogroup scheduling"
+)
+def test_the_stage_takes_a_scheduling_group_of_its_own() -> None:
+    """Autogroup shares the CPU between sessions before nice values apply: the stage opens
+    its own session and gives its group the nice value (in a child interpreter: setsid)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import os\n"
+        "from remote_daemon.stage_proc import _own_autogroup\n"
+        "ok = _own_autogroup(-5 if os.geteuid() == 0 else 5)\n"
+        "print(ok, os.getsid(0) == os.getpid(), open('/proc/self/autogroup').read().strip())\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True
+    ).stdout.split()
+    mine = Path("/proc/self/autogroup").read_text().split()[0]
+    assert out[0] == "True" and out[1] == "True", out
+    assert out[2] != mine  # another group than the test's
+    assert out[-1] == ("-5" if os.geteuid() == 0 else "5"), out
