@@ -179,7 +179,11 @@ class CpuMeter:
 
 
 class BackgroundLoad:
-    """``n`` processes each keeping a core busy, from :meth:`start` to :meth:`stop`."""
+    """``n`` processes each keeping a core busy, from :meth:`start` to :meth:`stop`, each in
+    a session of its own as another application on the machine is (a browser started from
+    the desktop): with the kernel's autogroup scheduling a session is a scheduling group,
+    so load in the demo's own session would be gentler than a user's (the nice values of
+    the demo's processes apply within their group only)."""
 
     def __init__(self, n: int) -> None:
         if n < 0:
@@ -199,6 +203,7 @@ class BackgroundLoad:
                     stdin=subprocess.DEVNULL,
                     stdout=subprocess.DEVNULL,
                     stderr=subprocess.DEVNULL,
+                    start_new_session=True,
                 )
             )
         return self

@@ -71,6 +71,7 @@ def test_background_load_keeps_a_core_busy_and_stops() -> None:
     with BackgroundLoad(1) as load:
         assert load.running() == 1
         (pid,) = load.pids
+        assert os.getsid(pid) == pid  # a session (a scheduling group) of its own
         meter = CpuMeter({"load": pid}, interval_s=0.05).start()
         time.sleep(0.6)
         meter.stop()
