@@ -260,13 +260,21 @@ class Pipeline:
         *,
         max_speed_m_s: float = MAX_SPEED_M_S,
     ) -> None:
-        self.robot, self.stage, self.obstacles = robot, stage, list(obstacles)
+        self.robot, self.obstacles = robot, list(obstacles)
+        self.set_stage(stage)
         self.max_speed = max_speed_m_s
         self.now_ns = 0
         robot.connect(0)
         self._period_ns = robot.control_period_ns
         self._commanded_tick_ns: int | None = None
         self.reanchor()
+
+    def set_stage(self, stage: Stage | None) -> None:
+        """The safety stage; the monitor predicts with this robot's controller (as the
+        remote's stage hands it its robot)."""
+        self.stage = stage
+        if isinstance(stage, MonitorStage):
+            stage.monitor.model = self.robot
 
     def reanchor(self) -> None:
         """Operator target and command at the measured pose (deadman released and pressed)."""
@@ -487,7 +495,7 @@ def run_suite(quick: bool) -> dict[str, Any]:
             for method in ("monitor", "servo-default", "none"):
                 p = Pipeline(make_robot(arm), None)
                 p.run(joint_target(arm, goal, v), duration)  # into the singular pose, unguarded
-                p.stage = make_stage(method, arm, [], timings)
+                p.set_stage(make_stage(method, arm, [], timings))
                 p.reanchor()
                 r = p.run(
                     joint_target(arm, Q0, v),

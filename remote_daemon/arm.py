@@ -75,8 +75,9 @@ class CollisionBody:
     name: str
     link: int
     obj: fcl.CollisionObject
-    center: Vec  # world bounding-sphere centre
+    center: Vec  # world bounding-sphere centre (the FCL object's translation)
     radius_m: float
+    quat_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # its orientation
 
 
 def _as_vec(x: ArrayLike, n: int, what: str) -> Vec:
@@ -451,13 +452,16 @@ class ArmKinematics:
 
     # ---------------------------------------------------------------- collision
 
-    def link_collision_objects(self, q: ArrayLike) -> list[CollisionBody]:
+    def link_collision_objects(self, q: ArrayLike, *, place: bool = True) -> list[CollisionBody]:
         """FCL collision objects of every moving link (one per collision shape) and of the
         tool capsule, placed at ``q``. The fixed base is left out (it is bolted to whatever
         it stands on). The objects are reused and moved in place on every call.
 
         One ``getLinkStates`` call for all carrying links and float quaternion products per
-        body (this runs in the state monitor's every controller tick)."""
+        body (this runs in the state monitor's every controller tick). ``place=False`` leaves
+        the FCL objects where they were: each body still carries its pose (``center``,
+        ``quat_wxyz``), and :meth:`place` moves one object there when it is to be measured
+        (the monitor measures only the bodies its broad phase keeps)."""
         self._set(q)
         carriers, plan = self._collision_plan
         states = p.getLinkStates(
@@ -470,11 +474,18 @@ class ArmKinematics:
             ox, oy, oz = qt.rotate(cquat, local_pos)
             wpos = np.array((cpos[0] + ox, cpos[1] + oy, cpos[2] + oz))
             x, y, z, w = qt.mul(cquat, local_quat)
-            # fcl: (w, x, y, z); the two setters are one Transform's work without making one
-            obj.setTranslation(wpos)
-            obj.setQuatRotation(np.array((w, x, y, z)))
-            out.append(CollisionBody(name, link, obj, wpos, radius))
+            body = CollisionBody(name, link, obj, wpos, radius, (w, x, y, z))  # fcl's order
+            if place:
+                self.place(body)
+            out.append(body)
         return out
+
+    @staticmethod
+    def place(body: CollisionBody) -> None:
+        """Move the body's FCL object to the body's pose (the two setters are one Transform's
+        work without making one)."""
+        body.obj.setTranslation(body.center)
+        body.obj.setQuatRotation(np.array(body.quat_wxyz))
 
     def _make_collision_plan(self) -> None:
         """Per collision body: its carrying link's index in one getLinkStates call and its

@@ -7,6 +7,16 @@ returns a :class:`MonitorResult` (the corrected twist, status codes, minimum dis
 It never reads a clock and does no I/O; obstacles are handed in with
 :meth:`StateMonitor.set_obstacles` (the caller moves them as the scene changes).
 
+**The robot's model.** J⁺ below is the joint-rate map of the controller the command goes to
+(``model``, a :class:`ControllerModel`): :class:`remote_daemon.robot.SimRobot` gives the
+documented first-order equivalent of its IK, which refines until the pose error is within its
+tolerance and so solves J·Δq = Δx exactly: J⁻¹ for the 6-DoF arm. The one-step prediction is
+q + J⁺·twist·dt with that map. (The controller's joint speed/acceleration limiter and tool cap
+only slow the joints along the same step; predicting with the full IK + limiter step was
+measured in E6 and let |det J| fall to 0.000999 below the 0.001 floor, the update's p99 twice
+as long.) Without a model (an arm alone, the tests' fakes): the damped
+J⁺ = Jᵀ(J·Jᵀ + λ²I)⁻¹ (λ = ``dls_damping``).
+
 Mechanisms, each computed from the speed-capped command:
 
 1. **Angular speed cap** — the angular speed is capped at ``max_angular_rad_s`` (code
@@ -54,7 +64,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from functools import partial
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import fcl
 import numpy as np
@@ -230,6 +240,17 @@ class Kinematics(Protocol):
     def link_collision_objects(self, q: ArrayLike) -> Sequence[_BodyLike]: ...
 
 
+@runtime_checkable
+class ControllerModel(Protocol):
+    """The robot controller the command goes to, as the monitor predicts with it
+    (:class:`remote_daemon.robot.SimRobot` implements it)."""
+
+    def joint_rates(self, jac: NDArray[np.float64]) -> NDArray[np.float64]:
+        """n×6 M: the joint rates q̇ = M·twist the controller resolves a tool twist to, to
+        first order, at the joints whose tool Jacobian is ``jac``."""
+        ...
+
+
 class _BodyLike(Protocol):
     """A robot collision body (remote_daemon.arm.CollisionBody)."""
 
@@ -401,19 +422,29 @@ class _Tick:
     twist; J⁺ (damped) and q̇ = J⁺·twist are computed on first use (free motion far from
     obstacles and singularities needs neither)."""
 
-    __slots__ = ("_damping", "_jpinv", "_qdot", "jac", "q", "twist")
+    __slots__ = ("_damping", "_jpinv", "_model", "_qdot", "jac", "q", "twist")
 
     def __init__(
-        self, q: Vec, jac: NDArray[np.float64], twist: Vec, damping: NDArray[np.float64]
+        self,
+        q: Vec,
+        jac: NDArray[np.float64],
+        twist: Vec,
+        damping: NDArray[np.float64],
+        model: ControllerModel | None = None,
     ) -> None:
-        """``damping``: λ²·I (6×6; rebuilt for another row count from its first element)."""
+        """``damping``: λ²·I (6×6; rebuilt for another row count from its first element);
+        ``model``: the robot controller's, whose joint-rate map replaces the damped J⁺."""
         self.q, self.jac, self.twist, self._damping = q, jac, twist, damping
+        self._model = model
         self._jpinv: NDArray[np.float64] | None = None
         self._qdot: Vec | None = None
 
     @property
     def jpinv(self) -> NDArray[np.float64]:
-        """n×6 damped pseudo-inverse J⁺ = Jᵀ(J·Jᵀ + λ²I)⁻¹ (joint rates of a tool twist)."""
+        """n×6 joint rates of a tool twist: the robot controller's first-order map when the
+        monitor has its model, else the damped pseudo-inverse J⁺ = Jᵀ(J·Jᵀ + λ²I)⁻¹."""
+        if self._jpinv is None and self._model is not None:
+            self._jpinv = self._model.joint_rates(self.jac)
         if self._jpinv is None:
             jac = self.jac
             gram = jac @ jac.T
@@ -590,10 +621,14 @@ class StateMonitor:
         config: MonitorConfig | None = None,
         *,
         max_speed_m_s: float = MAX_SPEED_M_S,
+        model: ControllerModel | None = None,
     ) -> None:
         """``max_speed_m_s``: the command's Cartesian speed limit (``RemoteConfig.max_speed_m_s``;
-        the twists handed in respect it), which sizes the culling range."""
+        the twists handed in respect it), which sizes the culling range. ``model``: the robot
+        controller the command goes to (:class:`remote_daemon.robot.SimRobot`), so the
+        monitor predicts with what the robot does (None: the damped J⁺ of ``dls_damping``)."""
         self.arm = arm
+        self.model = model
         self.config = config or MonitorConfig()
         if not self.config.v_min_m_s < max_speed_m_s <= MAX_SPEED_M_S:
             raise ConfigError(
@@ -610,6 +645,7 @@ class StateMonitor:
         self._cull_m = th_dist(self.max_speed_m_s, cfg.th_dist_coeffs) + cfg.cull_margin_m
         self._request = fcl.DistanceRequest(enable_nearest_points=True, enable_signed_distance=True)
         self._det_from_jacobian = type(arm).abs_det is ArmKinematics.abs_det
+        self._lazy_bodies = type(arm).link_collision_objects is ArmKinematics.link_collision_objects
         self._points = _PointKinematics(arm)
         self._damping = cfg.dls_damping**2 * np.eye(6)  # λ²·I of J⁺
         self._targets: list[tuple[Obstacle, ZoneConfig | None]] = []
@@ -718,7 +754,7 @@ class StateMonitor:
             if ang > cfg.max_angular_rad_s:
                 capped[3:] *= cfg.max_angular_rad_s / ang
                 codes.add(StatusCode.SPEED_LIMITED)
-        tick = _Tick(qv, jac, capped, self._damping)
+        tick = _Tick(qv, jac, capped, self._damping, self.model)
         candidates = [capped]
 
         # 3./4. collision and zones (first: the singularity predictions move the arm's state)
@@ -864,10 +900,10 @@ class StateMonitor:
             float(c[1]) - far.center[1],
             float(c[2]) - far.center[2],
         )
-        a, b, c, d = body.obj.getQuatRotation().tolist()
+        qa, qb, qc, qd = _quat_of(body)
         e, f, g, h = far.quat
         # ‖R − R₀‖₂ = 2·sin(θ/2), and cos(θ/2) = |q·q₀| for unit quaternions
-        cos_half = min(abs(a * e + b * f + c * g + d * h), 1.0)
+        cos_half = min(abs(qa * e + qb * f + qc * g + qd * h), 1.0)
         chord = 2.0 * math.sqrt(1.0 - cos_half * cos_half)
         moved = math.sqrt(dx * dx + dy * dy + dz * dz) + float(body.radius_m) * chord
         return far.distance_m - moved - 1e-7 > self._cull_m  # 1e-7: rounding of the chord
@@ -881,7 +917,13 @@ class StateMonitor:
             return self._near
         cull = self._cull_m
         targets = self._targets
-        bodies = self.arm.link_collision_objects(q)
+        # ArmKinematics itself: the bodies' FCL objects are placed only when measured
+        lazy = self._lazy_bodies
+        bodies = (
+            self.arm.link_collision_objects(q, place=False)  # type: ignore[call-arg]
+            if lazy
+            else self.arm.link_collision_objects(q)
+        )
         n_targets = len(targets)
         if (len(bodies), n_targets) != self._far_shape:
             self._far.clear()
@@ -894,6 +936,8 @@ class StateMonitor:
             obstacle, zone = targets[t]
             if k in self._far and self._still_far(k, body, obstacle):
                 continue
+            if lazy:
+                ArmKinematics.place(body)  # type: ignore[arg-type]
             result = fcl.DistanceResult()
             dist = float(fcl.distance(body.obj, obstacle.obj, request, result))
             if dist > cull:
@@ -901,7 +945,7 @@ class StateMonitor:
                 self._far[k] = _FarPair(
                     dist,
                     (float(c[0]), float(c[1]), float(c[2])),
-                    tuple(body.obj.getQuatRotation().tolist()),
+                    _quat_of(body),
                     body.obj,
                     obstacle.version,
                 )
@@ -1024,6 +1068,14 @@ def _approach_row(
     if mask is not None:
         w *= mask
     return -(tick.jpinv.T @ w)
+
+
+def _quat_of(body: _BodyLike) -> tuple[float, float, float, float]:
+    """A body's orientation in FCL's (w, x, y, z): carried by ArmKinematics' bodies (whose
+    objects may not be placed yet), else read from the object."""
+    quat = getattr(body, "quat_wxyz", None)
+    w, x, y, z = quat if quat is not None else body.obj.getQuatRotation().tolist()
+    return (float(w), float(x), float(y), float(z))
 
 
 def _norm3(v: Vec) -> float:

@@ -37,6 +37,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
+from scipy.linalg import lapack
 
 from remote_daemon.arm import DEFAULT_URDF, ArmKinematics
 from shared import quat as qt
@@ -242,6 +243,7 @@ class SimRobot(RobotDriver):
         self.world = world
         self.marker = CompliantMarker(cfg.marker)
         self._period_ns = round(1e9 / cfg.controller_hz)
+        self._eye = np.eye(6)
         self._dt_s = self._period_ns / 1e9
         n = self.arm.n_dof
         self._q = self.arm.ik(cfg.initial_tool_position_m, cfg.initial_tool_orientation_xyzw)
@@ -367,23 +369,44 @@ class SimRobot(RobotDriver):
         # two refinement steps converge (the measured joints lag it by the limiter's braking)
         seed = self._q if self._q_des_prev is None or self._holding else self._q_des_prev
         q_des = self.arm.ik(aim_pos, aim_quat, seed)
-        qd = self._limit(q_des, self._q, self._qd, dt)
+        prev_des = None if self._holding else self._q_des_prev
+        self._q_des_prev = q_des.copy()
+        qd = self._limit(q_des, self._q, self._qd, dt, prev_des)
         # the tool's linear Jacobian at this tick's joints: between controller ticks the
         # joints move at the constant rate chosen here, so J(q_tick)·q̇ is the tool velocity
         # to first order (one Jacobian per controller tick instead of one per 1 ms state)
         self._jac_lin = jac = self.arm.jacobian(self._q)[:3]
-        # the speed cap holds on the tool's own motion, not only on the command: catching up
-        # a lag (feed-forward, braking, a re-anchor) would otherwise move it faster
-        v = jac @ qd
-        speed = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
-        cap = self.tool_speed_limit_m_s * _CAP_MARGIN
-        if speed > cap:
-            qd = qd * (cap / speed)
-            self.speed_capped_ticks += 1
+        qd, capped = self._cap(jac, qd)
+        self.speed_capped_ticks += capped
         self._qd = qd
         self.max_joint_step_rad = max(self.max_joint_step_rad, float(np.abs(self._qd).max() * dt))
 
-    def _limit(self, q_des: Vec, q: Vec, qd_prev: Vec, dt: float) -> Vec:
+    # --------------------------------------------------------------- the controller's model
+
+    def joint_rates(self, jac: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The first-order equivalent of this controller's IK, for the state monitor: n×6
+        M with q̇ = M·twist. The controller's damped-least-squares refinement runs until the
+        tool pose error is below its tolerance, so for a full-pose target it solves
+        J·Δq = Δx itself, not a damped version of it: M = J⁻¹ for a square Jacobian (the
+        minimum-norm least-squares inverse J⁺ otherwise, or at an exact singularity)."""
+        if jac.shape[0] == jac.shape[1]:
+            _, _, inv, info = lapack.dgesv(jac, self._eye)
+            if info == 0:
+                return np.asarray(inv, dtype=float)
+        return np.asarray(np.linalg.pinv(jac), dtype=float)
+
+    def _cap(self, jac_lin: NDArray[np.float64], qd: Vec) -> tuple[Vec, bool]:
+        """The tool speed cap: it holds on the tool's own motion (J·q̇), not only on the
+        command: catching up a lag (feed-forward, braking, a re-anchor) would otherwise move
+        it faster. Returns the joint rates and whether the cap scaled them."""
+        v = jac_lin @ qd
+        speed = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+        cap = self.tool_speed_limit_m_s * _CAP_MARGIN
+        if speed > cap:
+            return qd * (cap / speed), True
+        return qd, False
+
+    def _limit(self, q_des: Vec, q: Vec, qd_prev: Vec, dt: float, prev_des: Vec | None) -> Vec:
         """Joint rates toward ``q_des`` within the speed and acceleration limits.
 
         The part of the step that the target's own motion explains (its rate since the last
@@ -393,8 +416,7 @@ class SimRobot(RobotDriver):
         overshoot; then the acceleration and speed clips."""
         vmax = self.config.joint_speed_limit_rad_s
         amax = self.config.joint_accel_limit_rad_s2
-        prev = self._q_des_prev
-        self._q_des_prev = q_des.copy()
+        prev = prev_des
         adt = amax * dt
         adt_dt = adt * dt
         des = q_des.tolist()
@@ -402,7 +424,7 @@ class SimRobot(RobotDriver):
         # cost on 6-vectors
         ffs = (
             [0.0] * len(des)
-            if prev is None or self._holding
+            if prev is None
             else ([(a - b) / dt for a, b in zip(des, prev.tolist(), strict=True)])
         )
         out: list[float] = []

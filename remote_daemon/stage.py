@@ -1,11 +1,16 @@
 """The robot side of the remote: the command pipeline and the robot, at the controller's rate.
 
-One pipeline (spec 02, 03): the released operator sample → :class:`MismatchMapper` (the twin
-poses it carries against the observed real ones; off: the operator's pose) → one Cartesian rate
-limit (``max_speed_m_s``, also the re-anchoring after a hold) → :class:`StateMonitor` on the
-commanded twist → ``robot.command``; then the robot advances (its own IK and joint limits).
-The command stage runs one 1 ms tick before the robot's own controller tick, so the two never
-load the same tick.
+One pipeline (spec 02, 03), in one representation, the command's twist over the control
+period: the released operator sample → :class:`MismatchMapper` (the twin poses it carries
+against the observed real ones; off: the operator's pose) → the one Cartesian rate limit
+(:func:`rate_limit`, ``max_speed_m_s``, also the re-anchoring after a hold) →
+:class:`StateMonitor` on that twist, predicting with the robot's own controller
+(:class:`remote_daemon.monitor.ControllerModel`) → the command pose integrated once from the
+(corrected) twist (:func:`integrate`) → ``robot.command``; then the robot advances (its own IK
+and joint limits). One speed limit: ``max_speed_m_s`` is the rate limit, the monitor's culling
+range and the robot's tool speed cap (:meth:`ControlStage.set_speed_limit` lowers it at run
+time). One controller schedule, the robot's (``robot.next_control_ns``): the command stage
+runs one 1 ms tick before each of its ticks, so the two never load the same tick.
 
 :class:`ControlStage` is pure (``now_ns`` in; no clock, no I/O): the remote core calls it in
 its tick (``controller = "inline"``: simulated-clock sessions and the tests), or
@@ -39,7 +44,13 @@ from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
 from remote_daemon.estimator import ObjectEstimator
 from remote_daemon.mismatch import MismatchMapper, MismatchResult, Pose
-from remote_daemon.monitor import MonitorResult, Obstacle, StateMonitor, StatusCode
+from remote_daemon.monitor import (
+    ControllerModel,
+    MonitorResult,
+    Obstacle,
+    StateMonitor,
+    StatusCode,
+)
 from remote_daemon.observer import Observation, Observer
 from remote_daemon.robot import MarkerContact, RobotDriver, RobotState, SimRobot
 from remote_daemon.scene import Scene, SceneConfig
@@ -61,6 +72,9 @@ class SceneWorld:
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
+        # the true poses of this 1 ms tick, when the stage's world step has them already
+        self.poses_ns: int | None = None
+        self.poses: dict[int, tuple[qt.Vec3, qt.Quat]] = {}
         bid = scene.board_id
         self._half: np.ndarray | None = None
         if bid is not None:
@@ -72,7 +86,8 @@ class SceneWorld:
         bid = self.scene.board_id
         if bid is None or self._half is None:
             return None
-        pos, quat = self.scene.pose_at(bid, now_ns)
+        pose = self.poses.get(bid) if now_ns == self.poses_ns else None
+        pos, quat = pose if pose is not None else self.scene.pose_at(bid, now_ns)
         return np.asarray(pos), qt.matrix(quat), self._half
 
 
@@ -169,7 +184,12 @@ class ControlStage:
             )
         )
         self.mapper = MismatchMapper(config=cfg.mismatch)
-        self.monitor = StateMonitor(self.arm, cfg.monitor, max_speed_m_s=cfg.max_speed_m_s)
+        # the monitor predicts with the controller the command goes to (a driver that offers
+        # no model of its controller: the monitor's damped J⁺)
+        model = self.robot if isinstance(self.robot, ControllerModel) else None
+        self.monitor = StateMonitor(
+            self.arm, cfg.monitor, max_speed_m_s=cfg.max_speed_m_s, model=model
+        )
         self.obstacles: dict[int, Obstacle] = {}
         for oid, s in scene.objects.items():
             shape = collision_shape(s.geometry)
@@ -240,7 +260,9 @@ class ControlStage:
         """The world step: true poses from the scene's motion laws → the observer (delay,
         noise) → the estimator (filtered, predicted to now); moving obstacles follow."""
         scene = self.scene
-        self.observer.record(now_ns, {oid: scene.pose_at(oid, now_ns) for oid in scene.objects})
+        poses = {oid: scene.pose_at(oid, now_ns) for oid in scene.objects}
+        self.world.poses, self.world.poses_ns = poses, now_ns  # the marker's board, this tick
+        self.observer.record(now_ns, poses)
         observed = self.estimator.update(now_ns, self.observer.observe(now_ns))
         self.observed = observed
         shown = -1
