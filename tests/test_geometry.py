@@ -236,9 +236,11 @@ def test_a_box_mesh_measures_like_the_box(p: Vec3) -> None:
     d, q = mesh.closest(p)
     ref_d, ref_q = box.closest(p)
     assert d == pytest.approx(ref_d, abs=1e-9)
-    np.testing.assert_allclose(q, ref_q, atol=1e-9)
+    # the point itself to 10 nm: FCL's closest point on a face carries ~1e-9 m of round-off
+    # across the face's triangles (found by CI: p = (0, 0.25, 1.06e-9) read z = 4.1e-11)
+    np.testing.assert_allclose(q, ref_q, atol=1e-8)
     if ref_sd > 0:
-        np.testing.assert_allclose(c, ref_c, atol=1e-9)
+        np.testing.assert_allclose(c, ref_c, atol=1e-8)
     assert (mesh.push_out(p) is None) == (sd >= 0.0)
 
 
