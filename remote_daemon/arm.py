@@ -32,6 +32,7 @@ import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import fcl
 import numpy as np
@@ -63,9 +64,9 @@ class _Shape:
     radius_m: float  # bounding-sphere radius about local_pos
 
 
-@dataclass(frozen=True)
-class CollisionBody:
-    """One collision shape of a robot body, placed at the last ``q`` asked for.
+class CollisionBody(NamedTuple):
+    """One collision shape of a robot body, placed at the last ``q`` asked for (a named tuple:
+    seven are made per monitor update, and a frozen dataclass's ``__init__`` costs 5× one).
 
     ``link`` is the PyBullet link index (``-1`` for the base, ``n_links`` for the tool);
     ``name`` the URDF link name or ``"tool"``. The ``obj`` is reused between calls and

@@ -64,7 +64,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from functools import partial
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import fcl
 import numpy as np
@@ -577,8 +577,7 @@ class _Bounds:
         )
 
 
-@dataclass(frozen=True)
-class _NearPair:
+class _NearPair(NamedTuple):
     """A body/target pair within the culling range, as FCL measured it at one q."""
 
     body: str
