@@ -295,6 +295,7 @@ class RemoteCore:
         # sample is published first: its send stamp is the tick's start, and the rest of the
         # tick would only delay it on its way (~0.2 ms); an inline stage publishes after its
         # step, which is what the sample then reports
+        held_before = self.holding
         if not self._inline:
             self._publish(now_ns)
         self._drain_control(now_ns)
@@ -302,6 +303,11 @@ class RemoteCore:
         self._drain_kinematics(now_ns)
         self._watchdog(now_ns)
         self._engagement(now_ns)
+        if not self._inline and self.holding and not held_before:
+            # a hold is said in the tick that decides it: the sample published first carried
+            # the previous tick's flag, so the operator (and the fault bench) would read the
+            # hold one period late (cut → hold read 101.4 ms for a 100 ms watchdog)
+            self._publish(now_ns)
         self.stage.set_input(
             StageInput(self._op, self._op_arrival_ns, self._op_release_ns, self.holding)
         )

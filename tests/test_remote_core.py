@@ -430,3 +430,33 @@ def test_an_inline_state_is_published_as_it_is() -> None:
     ages = core.stats()["state_age_ms"]
     assert ages["max"] == 0.0
     core.close()
+
+
+def test_a_publish_first_core_says_a_hold_in_the_tick_that_decides_it() -> None:
+    """With the stage in its own process the tick publishes before it drains (the sample
+    carries the previous tick's flag): a watchdog hold is published again in the tick that
+    decides it, so the first holding sample is stamped with the decision, not a period
+    later (the fault bench read 101.4 ms for a 100 ms watchdog)."""
+    net, core = make(0.0, watchdog_timeout_ms=50.0)
+    keys = Keys(SESSION)
+    node = net.node("op")  # type: ignore[attr-defined]
+    rx = RingInbox(maxlen=4096)
+    node.subscribe(keys.remote_kinematics, rx)
+    pub = node.publisher(keys.operator_kinematics, DataClass.KINEMATIC)
+    tag = announce(node, SESSION)
+    core._inline = False  # publish first in the tick, as with a stage process
+    for k in range(200):
+        t = k * MS
+        if k < 100:
+            pub.put(_operator_sample(k, t, (0.40, 0.0, 0.25), tag))
+        net.deliver_due(t)  # type: ignore[attr-defined]
+        core.tick(t)
+    net.deliver_due(200 * MS)  # type: ignore[attr-defined]
+    decided = core.watchdog_hold_ns
+    assert decided is not None and core.holding
+    got = [decode_remote(r.payload) for r in rx.drain()]
+    first = next(s for s in got if s.holding and s.send_ns >= 50 * MS)
+    assert first.send_ns == decided
+    # one extra sample (the hold's), the rest one per tick; sequence numbers stay unique
+    assert len({s.seq for s in got}) == len(got) == 200 + 1
+    core.close()
