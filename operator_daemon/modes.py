@@ -35,11 +35,11 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
-from scipy.spatial.transform import Rotation
-
 from operator_daemon.devices import DeviceState
 from operator_daemon.frames import Vec3
+from shared import quat
 from shared.config import Frozen
+from shared.quat import Quat
 
 Vec = NDArray[np.float64]
 log = logging.getLogger("operator_daemon.core")  # switches are the operator core's events
@@ -73,8 +73,10 @@ def _vec3(x: ArrayLike) -> Vec:
     return np.asarray(x, dtype=float).reshape(3).copy()
 
 
-def _rot(q: ArrayLike) -> Rotation:
-    return Rotation.from_quat(np.asarray(q, dtype=float).reshape(4))
+def _rot(q: ArrayLike) -> Quat:
+    """A unit xyzw quaternion of plain floats (the mapper runs in the 1 kHz tick:
+    ``shared.quat``, tested against scipy, not scipy's ``Rotation``)."""
+    return quat.normalize(np.asarray(q, dtype=float).reshape(4))
 
 
 class ModeMapper:
@@ -93,19 +95,19 @@ class ModeMapper:
         self._target_rot = _rot(initial_quat)
         # direct-mode registration: target = device_pos + reg_pos, reg_rot·device_rot
         self._reg_pos = np.zeros(3)
-        self._reg_rot = Rotation.identity()
+        self._reg_rot = quat.IDENTITY
         self._dev_anchor_pos = np.zeros(3)
-        self._dev_anchor_rot = Rotation.identity()
+        self._dev_anchor_rot = quat.IDENTITY
         self._rob_anchor_pos = self._target_pos.copy()
         self._rob_anchor_rot = self._target_rot
-        self._last_dev: tuple[Vec, Rotation] | None = None
+        self._last_dev: tuple[Vec, Quat] | None = None
         self._last_ns: int | None = None
         self._engaged = False
         self._reanchor = False
 
     @property
     def target(self) -> tuple[Vec, Vec]:
-        return self._target_pos.copy(), self._target_rot.as_quat()
+        return self._target_pos.copy(), np.array(self._target_rot)
 
     @property
     def engaged(self) -> bool:
@@ -133,7 +135,7 @@ class ModeMapper:
         self._target_pos = _vec3(target_pos)
         self._target_rot = _rot(target_quat)
         self._reg_pos = np.zeros(3)
-        self._reg_rot = Rotation.identity()
+        self._reg_rot = quat.IDENTITY
         self._engaged = False
         self._last_dev = None
 
@@ -148,7 +150,7 @@ class ModeMapper:
             self._engaged = False
             self._last_dev = (dpos, drot)
             self._last_ns = now_ns
-            return self._target_pos.copy(), self._target_rot.as_quat(), False
+            return self._target_pos.copy(), np.array(self._target_rot), False
         if not self._engaged:  # engage edge (a switch made while released re-registers too)
             self._anchor(dpos, drot, engage=not self._reanchor)
         elif self._reanchor:
@@ -158,28 +160,29 @@ class ModeMapper:
 
         if self.mode == ControlMode.DIRECT:
             prop_pos = self._reg_pos + dpos
-            prop_rot = self._reg_rot * drot
+            prop_rot = quat.mul(self._reg_rot, drot)
         elif self.mode == ControlMode.PROPORTIONAL:
             scale = self.config.proportional_scale
             prop_pos = self._rob_anchor_pos + scale * (dpos - self._dev_anchor_pos)
-            delta = drot * self._dev_anchor_rot.inv()
-            prop_rot = Rotation.from_rotvec(delta.as_rotvec() * scale) * self._rob_anchor_rot
+            delta = quat.to_rotvec(quat.mul(drot, quat.conj(self._dev_anchor_rot)))
+            scaled = quat.from_rotvec((delta[0] * scale, delta[1] * scale, delta[2] * scale))
+            prop_rot = quat.mul(scaled, self._rob_anchor_rot)
         else:
             prop_pos, prop_rot = self._velocity_step(dpos, drot, now_ns)
         self._apply_lock(prop_pos, prop_rot)
         self._last_dev = (dpos, drot)
         self._last_ns = now_ns
-        return self._target_pos.copy(), self._target_rot.as_quat(), True
+        return self._target_pos.copy(), np.array(self._target_rot), True
 
-    def _anchor(self, dpos: Vec, drot: Rotation, *, engage: bool) -> None:
+    def _anchor(self, dpos: Vec, drot: Quat, *, engage: bool) -> None:
         self._dev_anchor_pos, self._dev_anchor_rot = dpos.copy(), drot
         self._rob_anchor_pos, self._rob_anchor_rot = self._target_pos.copy(), self._target_rot
         if not engage:
             # re-register direct mode (offset) so that the target does not move right now
-            self._reg_rot = self._target_rot * drot.inv()
+            self._reg_rot = quat.mul(self._target_rot, quat.conj(drot))
             self._reg_pos = self._target_pos - dpos
 
-    def _velocity_step(self, dpos: Vec, drot: Rotation, now_ns: int) -> tuple[Vec, Rotation]:
+    def _velocity_step(self, dpos: Vec, drot: Quat, now_ns: int) -> tuple[Vec, Quat]:
         cfg = self.config
         if self._last_dev is None or self._last_ns is None:
             return self._target_pos.copy(), self._target_rot
@@ -189,13 +192,14 @@ class ModeMapper:
         step = dpos - last_pos
         if float(np.linalg.norm(step)) <= cfg.velocity_deadband_m:
             step = np.zeros(3)
-        rstep = (drot * last_rot.inv()).as_rotvec() * cfg.velocity_gain
+        g = cfg.velocity_gain
+        r = quat.relative_rotvec(drot, last_rot)
         return (
-            self._target_pos + cfg.velocity_gain * step,
-            Rotation.from_rotvec(rstep) * self._target_rot,
+            self._target_pos + g * step,
+            quat.mul(quat.from_rotvec((r[0] * g, r[1] * g, r[2] * g)), self._target_rot),
         )
 
-    def _apply_lock(self, prop_pos: Vec, prop_rot: Rotation) -> None:
+    def _apply_lock(self, prop_pos: Vec, prop_rot: Quat) -> None:
         if self.lock == AxisLock.NONE:
             self._target_pos, self._target_rot = prop_pos, prop_rot
         elif self.lock == AxisLock.TRANSLATION_ONLY:
@@ -203,7 +207,7 @@ class ModeMapper:
         elif self.lock == AxisLock.ROTATION_ONLY:
             self._target_rot = prop_rot
         else:  # tool z only: the position change projected on the target's z axis
-            z = self._target_rot.apply([0.0, 0.0, 1.0])
+            z = np.array(quat.rotate(self._target_rot, (0.0, 0.0, 1.0)))
             self._target_pos = self._target_pos + float(np.dot(prop_pos - self._target_pos, z)) * z
 
 

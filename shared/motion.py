@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from shared import quat
 from shared.errors import SceneError
 
 Vec3 = tuple[float, float, float]
@@ -61,22 +62,6 @@ def _unit(v: Vec3, where: str) -> Vec3:
     if not math.isfinite(n) or n < 1e-12:
         raise SceneError(f"{where} = {list(v)}: must be a non-zero finite vector")
     return (v[0] / n, v[1] / n, v[2] / n)
-
-
-def _qmul(a: Quat, b: Quat) -> Quat:
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return (
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-        aw * bw - ax * bx - ay * by - az * bz,
-    )
-
-
-def _axis_angle(axis: Vec3, angle_rad: float) -> Quat:
-    s = math.sin(0.5 * angle_rad)
-    return (axis[0] * s, axis[1] * s, axis[2] * s, math.cos(0.5 * angle_rad))
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,13 +121,13 @@ class MotionLaw:
         tilt = self.tilt
         if tilt is None:
             return (0.0, 0.0, 0.0, 1.0)
-        return _axis_angle(tilt.axis, tilt.angle_rad(t_s))
+        return quat.from_axis_angle(tilt.axis, tilt.angle_rad(t_s))
 
     def pose_at(self, t_s: float) -> tuple[Vec3, Quat]:
         """The absolute pose (world frame) at law time ``t_s``."""
         b = self.base_position_m
         o = self._offset(t_s)
-        return (b[0] + o[0], b[1] + o[1], b[2] + o[2]), _qmul(
+        return (b[0] + o[0], b[1] + o[1], b[2] + o[2]), quat.mul(
             self._rotation(t_s), self.base_orientation_xyzw
         )
 
@@ -161,8 +146,8 @@ class MotionLaw:
             return pos, orientation_xyzw
         r0 = self._rotation(from_t_s)
         r1 = self._rotation(to_t_s)
-        delta = _qmul(r1, (-r0[0], -r0[1], -r0[2], r0[3]))
-        return pos, _qmul(delta, orientation_xyzw)
+        delta = quat.mul(r1, quat.conj(r0))
+        return pos, quat.mul(delta, orientation_xyzw)
 
     def to_dict(self) -> dict[str, Any]:
         """The wire form (``ObjectAdded.motion``)."""
