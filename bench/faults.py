@@ -109,7 +109,10 @@ CUTS_S: tuple[float, ...] = (0.1, 1.0, 10.0, 60.0)
 QUICK_CUTS_S: tuple[float, ...] = (0.1, 1.0, 10.0)
 SETTLE_S = 3.0  # after a fault: both back and steady before the next one
 STILL_WAIT_S = 30.0  # at the start: the robot reaches the held point within this
-STILL_SPREAD_M = 0.0002  # ... and then stays this close to its mean position
+# ... and then stays this close to its mean position for a second: two 5 µm position
+# quanta. A robot holding still reads 0 µm; at 0.2 mm a case could start while it still
+# crept onto the point, and the creep read as the fault's displacement (25 µm, 1 s cut)
+STILL_SPREAD_M = 0.00001
 RESUME_WAIT_S = 20.0  # a recovery slower than this is reported as not resumed
 SOAK_WARMUP_S = 60.0  # RSS growth of the soak counted after this (imports, caches, buffers)
 SESSION = "faults"
@@ -322,6 +325,32 @@ def displacement_mm(
     return round(max(0.0, during - before) * 1000.0, 3)
 
 
+def held_and_resume_mm(
+    rem: Sequence[tuple[int, bool, float, float, float]],
+    fault_ns: int,
+    resume_ns: int | None,
+    end_ns: int,
+) -> tuple[float | None, float | None]:
+    """For a fault the remote held through: how far the robot moved from the fault until
+    it resumed (it must not: :func:`displacement_mm`), and how far it moved from the resume
+    to ``end_ns`` (following again, without a jump: for a still operator the IK's re-solve,
+    a few 5 µm quanta). Without a resume (a fuzz case, no hold) the whole window is the
+    displacement and there is no resume figure."""
+    if resume_ns is None or not fault_ns < resume_ns < end_ns:
+        return displacement_mm(rem, fault_ns, end_ns), None
+    held = np.array([r[2:] for r in rem if fault_ns <= r[0] < resume_ns], dtype=float)
+    after = np.array([r[2:] for r in rem if resume_ns <= r[0] <= end_ns], dtype=float)
+    if len(held) == 0 or len(after) == 0:
+        return displacement_mm(rem, fault_ns, end_ns), None
+    # from where it was held (its last held position), beyond its spread while held
+    noise = float(np.max(np.linalg.norm(held - held[-1], axis=1)))
+    deviation = float(np.max(np.linalg.norm(after - held[-1], axis=1)))
+    return (
+        displacement_mm(rem, fault_ns, resume_ns - 1),
+        round(max(0.0, deviation - noise) * 1000.0, 3),
+    )
+
+
 def displacement_from_before_mm(
     rem: Sequence[tuple[int, bool, float, float, float]],
     start_ns: int,
@@ -497,7 +526,9 @@ class Fuzzer:
         pos = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(0.0, 0.5))
         q = (0.0, 0.0, 0.0, 1.0)
         tag = rng.randrange(1 << 16)
-        now = time.monotonic_ns() + rng.choice((0, 0, 10**15, -(10**12)))
+        # now, far ahead, or 1000 s back (at least 0: on a machine up for less than that
+        # the send time went negative and the fuzzer died on its own encoder)
+        now = max(0, time.monotonic_ns() + rng.choice((0, 0, 10**15, -(10**12))))
         cross = rng.random() < 1 / 3
         operator_key = key in (k.operator_kinematics, k.device_state)
         if operator_key != cross and key in (
@@ -756,6 +787,8 @@ class Campaign:
     session: LiveSession = field(init=False)
     probe: Probe = field(init=False)
     operator_listen: int = field(init=False)
+    # whether the robot was at rest (STILL_SPREAD_M) when the current case began (None: drawing)
+    _started_still: bool | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
@@ -807,7 +840,7 @@ class Campaign:
             self.probe = Probe(Keys(SESSION), self.endpoints())
         self._wait_steady(RESUME_WAIT_S * 3)
         if not self.drawing:
-            self._wait_still(STILL_WAIT_S)
+            self._started_still = self._wait_still(STILL_WAIT_S)
 
     def _wait_still(self, timeout_s: float, window_s: float = 1.0) -> bool:
         """Until the robot has reached the held point: its end effector within
@@ -915,6 +948,9 @@ class Campaign:
     def _settle(self) -> None:
         self._wait_steady(RESUME_WAIT_S)
         time.sleep(SETTLE_S)
+        if not self.drawing:
+            # the next case starts from a robot at rest (its row says whether it was)
+            self._started_still = self._wait_still(STILL_WAIT_S)
         self.probe.trim(time.monotonic_ns() - 120 * NS)
 
     def _row(
@@ -929,11 +965,16 @@ class Campaign:
         r_res = _first(rem, max(t_back_ns, hold or t_back_ns), lambda r: not r[1])
         o_res = _first(op, max(t_back_ns, alarm or t_back_ns), lambda r: r[1])
         rss1 = self.rss()
+        moved, deviation = held_and_resume_mm(
+            rem, t_fault_ns, None if case.startswith("fuzz") else r_res, end
+        )
         return {
             "case": case,
             "survived": self.alive(),
             **({"died": died} if (died := self.died()) else {}),
-            "displacement_mm": displacement_mm(rem, t_fault_ns, end),
+            "displacement_mm": moved,
+            "resume_deviation_mm": deviation,
+            "started_still": self._started_still,
             "remote_hold_ms": _ms(hold, t_fault_ns),
             "operator_alarm_ms": _ms(alarm, t_fault_ns),
             "remote_resume_ms": _ms(r_res, t_back_ns) if hold is not None else 0.0,
@@ -1376,6 +1417,7 @@ def metrics_of(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
         "cut_disagree_max_ms": worst(vals("disagree_max_ms", is_cut)),
         "cut_hold_max_ms": worst(vals("remote_hold_ms", is_cut)),
         "displacement_max_mm": worst(vals("displacement_mm", lambda r: not own(r))),
+        "resume_deviation_max_mm": worst(vals("resume_deviation_mm", lambda r: not own(r))),
         "foreign_fuzz_displacement_mm": worst(
             vals("displacement_mm", lambda r: is_fuzz(r) and not own(r))
         ),
@@ -1426,6 +1468,7 @@ TABLE_COLUMNS = (
     "case",
     "survived",
     "displacement_mm",
+    "resume_deviation_mm",
     "remote_hold_ms",
     "operator_alarm_ms",
     "remote_resume_ms",

@@ -70,6 +70,12 @@ TARGETS: dict[str, list[tuple[str, str, float, str]]] = {
     "faults": [
         ("crashes", "<=", 0.0, "no daemon died in any case"),
         ("displacement_max_mm", "<=", 0.0, "no fault moved the held robot"),
+        (
+            "resume_deviation_max_mm",
+            "<=",
+            1.0,
+            "after a hold the robot follows again without a jump (≤ the 1 mm command step)",
+        ),
         ("cut_hold_max_ms", "<=", 101.0, "hold ≤ watchdog timeout + 1 period after a cut"),
         ("cut_resume_max_ms", "<=", 1000.0, "both daemons back ≤ 1 s after each link cut"),
         ("cut_disagree_max_ms", "<=", 1000.0, "the daemons never disagree > 1 s after a cut"),

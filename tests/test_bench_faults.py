@@ -6,6 +6,8 @@ from __future__ import annotations
 import collections
 import random
 
+import pytest
+
 from typer.testing import CliRunner
 
 from bench.cli import app
@@ -15,6 +17,7 @@ from bench.faults import (
     disagreement_ms,
     displacement_from_before_mm,
     displacement_mm,
+    held_and_resume_mm,
     ee_speed_max_m_s,
     flagged_ms,
     markdown_lines,
@@ -60,6 +63,21 @@ def test_displacement_subtracts_the_still_window_before() -> None:
     jump = [(100 * MS, False, 0.0, 0.0, 0.0), *moved[1:]]
     assert displacement_mm(still + jump, 100 * MS, 199 * MS) == 9.9
     assert displacement_mm(still, 500 * MS, 600 * MS) is None
+
+
+def test_a_held_robot_and_its_resume_are_measured_apart() -> None:
+    """Still before the fault, held still through it, a 30 µm twitch after the resume: the
+    hold moved it 0 mm, the resume deviated 0.03 mm; a robot that crept while held is seen;
+    without a resume (a fuzz case) the whole window is the displacement."""
+    still = [(t * MS, False, 0.0, 0.0, 0.0) for t in range(0, 300)]
+    held = [(t * MS, True, 0.0, 0.0, 0.0) for t in range(300, 500)]
+    twitch = [(t * MS, False, 0.00003 if t < 510 else 0.0, 0.0, 0.0) for t in range(500, 700)]
+    rem = still + held + twitch
+    assert held_and_resume_mm(rem, 300 * MS, 500 * MS, 699 * MS) == (0.0, 0.03)
+    assert held_and_resume_mm(rem, 300 * MS, None, 699 * MS) == (0.03, None)
+    crept = still + [(t * MS, True, 0.001 * (t - 300) / 200, 0.0, 0.0) for t in range(300, 500)]
+    moved, _ = held_and_resume_mm(crept + twitch, 300 * MS, 500 * MS, 699 * MS)
+    assert moved == pytest.approx(1.0, abs=0.01)
 
 
 class _Probe:
