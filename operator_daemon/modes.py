@@ -35,6 +35,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
+
 from operator_daemon.devices import DeviceState
 from operator_daemon.frames import Vec3
 from shared import quat
