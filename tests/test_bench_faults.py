@@ -7,7 +7,6 @@ import collections
 import random
 
 import pytest
-
 from typer.testing import CliRunner
 
 from bench.cli import app
@@ -17,9 +16,9 @@ from bench.faults import (
     disagreement_ms,
     displacement_from_before_mm,
     displacement_mm,
-    held_and_resume_mm,
     ee_speed_max_m_s,
     flagged_ms,
+    held_and_resume_mm,
     markdown_lines,
     metrics_of,
     outside_workspace,
