@@ -213,17 +213,29 @@ def _profile(d: dict[str, Any], where: str, default: str) -> Profile:
     return v  # type: ignore[no-any-return]
 
 
-def _known(d: dict[str, Any], keys: tuple[str, ...], where: str) -> None:
-    for k in d:
+def _fields(v: Any, keys: tuple[str, ...], where: str) -> dict[str, Any]:
+    """``v`` checked as a dict holding only ``keys``."""
+    if not isinstance(v, dict):
+        raise SceneError(f"{where} = {v!r}: must be a dict")
+    for k in v:
         if k not in keys:
             raise SceneError(f"{where}.{k}: unknown field (known: {', '.join(keys)})")
+    return v
+
+
+def _part(
+    d: dict[str, Any], key: str, keys: tuple[str, ...], where: str
+) -> tuple[dict[str, Any], str] | None:
+    """``d[key]`` checked by :func:`_fields`, with its path for messages; None when absent."""
+    if d.get(key) is None:
+        return None
+    w = f"{where}.{key}"
+    return _fields(d[key], keys, w), w
 
 
 def parse_motion(motion: dict[str, Any], where: str = "motion") -> MotionLaw:
     """Validate a wire motion dict (module doc); ``SceneError`` names the field and value."""
-    if not isinstance(motion, dict):
-        raise SceneError(f"{where} = {motion!r}: must be a dict")
-    _known(
+    _fields(
         motion,
         ("type", "epoch_ns", "base_position_m", "base_orientation_xyzw", "lateral", "tilt"),
         where,
@@ -235,12 +247,11 @@ def parse_motion(motion: dict[str, Any], where: str = "motion") -> MotionLaw:
     if isinstance(epoch, bool) or not isinstance(epoch, int):
         raise SceneError(f"{where}.epoch_ns = {epoch!r}: must be an integer")
     lateral = None
-    if motion.get("lateral") is not None:
-        lat = motion["lateral"]
-        w = f"{where}.lateral"
-        if not isinstance(lat, dict):
-            raise SceneError(f"{w} = {lat!r}: must be a dict")
-        _known(lat, ("axis", "amplitude_m", "speed_m_s", "profile", "phase_s"), w)
+    part = _part(
+        motion, "lateral", ("axis", "amplitude_m", "speed_m_s", "profile", "phase_s"), where
+    )
+    if part is not None:
+        lat, w = part
         amp = _num(lat, "amplitude_m", w)
         speed = _num(lat, "speed_m_s", w)
         if amp < 0.0:
@@ -255,12 +266,9 @@ def parse_motion(motion: dict[str, Any], where: str = "motion") -> MotionLaw:
             _num(lat, "phase_s", w, 0.0),
         )
     tilt = None
-    if motion.get("tilt") is not None:
-        tl = motion["tilt"]
-        w = f"{where}.tilt"
-        if not isinstance(tl, dict):
-            raise SceneError(f"{w} = {tl!r}: must be a dict")
-        _known(tl, ("axis", "amplitude_rad", "period_s", "profile", "phase_s"), w)
+    part = _part(motion, "tilt", ("axis", "amplitude_rad", "period_s", "profile", "phase_s"), where)
+    if part is not None:
+        tl, w = part
         period = _num(tl, "period_s", w)
         if period <= 0.0:
             raise SceneError(f"{w}.period_s = {period}: must be > 0")
