@@ -14,7 +14,8 @@ from netem import profiles
 from netem.cut import parse_cut
 from netem.proxy import ProxyConfig, parse_forward, run
 from netem.tc import commands
-from shared.errors import ConfigError, TeleopError
+from shared.cli import run_cli
+from shared.errors import ConfigError
 
 app = typer.Typer(
     name="teleop-netem",
@@ -164,11 +165,7 @@ def profiles_show(
 
 
 def main() -> None:
-    try:
-        app()
-    except TeleopError as err:
-        typer.echo(f"{type(err).__name__}: {err}", err=True)
-        raise SystemExit(1) from None
+    run_cli(app)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from shared.cli import (
     VizWebPortOpt,
     ZenohConfigOpt,
     cli_errors,
+    run_cli,
     viz_overrides,
     zenoh_overrides,
 )
@@ -215,8 +216,7 @@ def run(
 
 
 def main() -> None:
-    with cli_errors():
-        app()
+    run_cli(app)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from shared.cli import (
     VizWebPortOpt,
     ZenohConfigOpt,
     cli_errors,
+    run_cli,
     viz_overrides,
     zenoh_overrides,
 )
@@ -136,8 +137,7 @@ def check_scene(
 
 
 def main() -> None:
-    with cli_errors():
-        app()
+    run_cli(app)
 
 
 if __name__ == "__main__":

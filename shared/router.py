@@ -28,9 +28,16 @@ from typing import Annotated, Any
 
 import typer
 
-from shared.cli import InsecureOpt, ListenOpt, SecurityOpt, ZenohConfigOpt, check_hosts_resolve
+from shared.cli import (
+    InsecureOpt,
+    ListenOpt,
+    SecurityOpt,
+    ZenohConfigOpt,
+    check_hosts_resolve,
+    run_cli,
+)
 from shared.config import ZenohConfig, validate
-from shared.errors import ConfigError, TeleopError
+from shared.errors import ConfigError
 from shared.zenoh_transport import LinkInfo, ZenohTransport
 
 
@@ -131,8 +138,4 @@ def serve(
 
 
 def main() -> None:
-    try:
-        app()
-    except TeleopError as err:
-        typer.echo(f"{type(err).__name__}: {err}", err=True)
-        raise SystemExit(1) from None
+    run_cli(app)
