@@ -101,6 +101,23 @@ class HapticDevice(ABC):
         """Release resources (subscriptions, files). Idempotent."""
 
 
+class _FixedLimits(HapticDevice):
+    """The devices here: a force cap and a workspace fixed when the device is built (a
+    workspace of None is the ±1 m box)."""
+
+    def __init__(self, max_force_n: float, workspace: Workspace | None) -> None:
+        self._max_force_n = max_force_n
+        self._workspace = workspace or Workspace((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+
+    @property
+    def max_force_n(self) -> float:
+        return self._max_force_n
+
+    @property
+    def workspace(self) -> Workspace:
+        return self._workspace
+
+
 # ---------------------------------------------------------------------------- config
 
 
@@ -135,7 +152,7 @@ class DeviceConfig(Frozen):
 # ---------------------------------------------------------------------------- scripted
 
 
-class ScriptedDevice(HapticDevice):
+class ScriptedDevice(_FixedLimits):
     """Follows ``path`` from the first :meth:`read`, in the frame given by ``frame``.
 
     While ``frame`` returns None (no twin board yet) the script does not start: the device
@@ -161,8 +178,7 @@ class ScriptedDevice(HapticDevice):
     ) -> None:
         self.path = path
         self._frame = frame
-        self._max_force_n = max_force_n
-        self._workspace = workspace or Workspace((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+        super().__init__(max_force_n, workspace)
         self._home = home_position_m
         self._engage_from_path = engage_from_path
         self._approach_speed = approach_speed_m_s
@@ -173,14 +189,6 @@ class ScriptedDevice(HapticDevice):
         self._last_ns = 0
         self.last_force_n: Vec3 = (0.0, 0.0, 0.0)
         self._seq = 0
-
-    @property
-    def max_force_n(self) -> float:
-        return self._max_force_n
-
-    @property
-    def workspace(self) -> Workspace:
-        return self._workspace
 
     def path_time_s(self, now_ns: int) -> float:
         """Seconds along the path at ``now_ns`` (0 before the start)."""
@@ -283,7 +291,7 @@ class DeviceRecorder:
                 )
 
 
-class ReplayDevice(HapticDevice):
+class ReplayDevice(_FixedLimits):
     """Replays a recording: positions interpolated linearly in time from the first read,
     orientation, velocity, buttons and engagement held from the latest recorded row."""
 
@@ -298,8 +306,7 @@ class ReplayDevice(HapticDevice):
             raise ConfigError("a replay needs at least one recorded state")
         self.rows = rows
         self._times = [r.sample_ns for r in rows]
-        self._max_force_n = max_force_n
-        self._workspace = workspace or Workspace((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+        super().__init__(max_force_n, workspace)
         self.start_ns: int | None = None
         self.last_force_n: Vec3 = (0.0, 0.0, 0.0)
         self._seq = 0
@@ -342,14 +349,6 @@ class ReplayDevice(HapticDevice):
         return cls(rows, **kwargs)  # type: ignore[arg-type]
 
     @property
-    def max_force_n(self) -> float:
-        return self._max_force_n
-
-    @property
-    def workspace(self) -> Workspace:
-        return self._workspace
-
-    @property
     def duration_s(self) -> float:
         return (self._times[-1] - self._times[0]) / 1e9
 
@@ -379,7 +378,7 @@ class ReplayDevice(HapticDevice):
 # ---------------------------------------------------------------------------- bridge
 
 
-class BridgeDevice(HapticDevice):
+class BridgeDevice(_FixedLimits):
     """An external driver over the transport (see :mod:`operator_daemon.bridge`).
 
     :meth:`read` takes the newest valid state from a latest-value inbox (malformed messages
@@ -404,8 +403,7 @@ class BridgeDevice(HapticDevice):
         self._inbox = RingInbox(maxlen=8)
         self._sub = transport.subscribe(keys.device_state, self._inbox)
         self._pub = transport.publisher(keys.device_force, DataClass.KINEMATIC)
-        self._max_force_n = max_force_n
-        self._workspace = workspace or Workspace((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))
+        super().__init__(max_force_n, workspace)
         self._scale = scale
         self._offset = offset_m
         self._stale_ns = int(stale_timeout_ms * 1e6)
@@ -415,14 +413,6 @@ class BridgeDevice(HapticDevice):
         self.malformed = 0
         self.received = 0
         self.stale = False
-
-    @property
-    def max_force_n(self) -> float:
-        return self._max_force_n
-
-    @property
-    def workspace(self) -> Workspace:
-        return self._workspace
 
     def read(self, now_ns: int) -> DeviceState:
         for rec in self._inbox.drain():
