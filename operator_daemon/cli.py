@@ -24,6 +24,8 @@ from shared.cli import (
     VizWebPortOpt,
     ZenohConfigOpt,
     cli_errors,
+    given_overrides,
+    path_text,
     run_cli,
     viz_overrides,
     zenoh_overrides,
@@ -37,13 +39,6 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
 )
-
-
-def build_config(
-    config: Path | None,
-    overrides: dict[str, Any],
-) -> OperatorConfig:
-    return load(OperatorConfig, config, overrides)
 
 
 def _cpu_list(text: str) -> list[Any]:
@@ -184,34 +179,33 @@ def run(
         mode, connect, listen, zenoh_config, session, security=security, insecure=insecure
     )
     overrides.update(viz_overrides(viz, viz_address, viz_rrd, viz_web_port))
-    for key, value in (
-        ("duration_s", duration_s),
-        ("device.kind", device),
-        ("device.pattern.name", pattern),
-        ("device.csv_path", None if csv_path is None else str(csv_path)),
-        ("device.replay_path", None if replay_path is None else str(replay_path)),
-        ("updater.strategy", updater),
-        ("updater.prediction", prediction),
-        ("modes.mode", mode_control),
-        ("modes.lock", axis_lock),
-        ("env_force.enabled", env_force),
-        ("realtime.sched_fifo_priority", sched_fifo_priority),
-        ("realtime.sched_fifo_scope", sched_fifo_scope),
-        (
-            "realtime.cpu_affinity",
-            None if cpu_affinity is None else _cpu_list(cpu_affinity),
-        ),
-        ("outputs.virtual_ink_csv", None if virtual_ink_csv is None else str(virtual_ink_csv)),
-        ("outputs.stats_json", None if stats_json is None else str(stats_json)),
-        (
-            "outputs.device_record_csv",
-            None if record_device_csv is None else str(record_device_csv),
-        ),
-    ):
-        if value is not None:
-            overrides[key] = value
+    overrides.update(
+        given_overrides(
+            (
+                ("duration_s", duration_s),
+                ("device.kind", device),
+                ("device.pattern.name", pattern),
+                ("device.csv_path", path_text(csv_path)),
+                ("device.replay_path", path_text(replay_path)),
+                ("updater.strategy", updater),
+                ("updater.prediction", prediction),
+                ("modes.mode", mode_control),
+                ("modes.lock", axis_lock),
+                ("env_force.enabled", env_force),
+                ("realtime.sched_fifo_priority", sched_fifo_priority),
+                ("realtime.sched_fifo_scope", sched_fifo_scope),
+                (
+                    "realtime.cpu_affinity",
+                    None if cpu_affinity is None else _cpu_list(cpu_affinity),
+                ),
+                ("outputs.virtual_ink_csv", path_text(virtual_ink_csv)),
+                ("outputs.stats_json", path_text(stats_json)),
+                ("outputs.device_record_csv", path_text(record_device_csv)),
+            )
+        )
+    )
     with cli_errors():
-        cfg = build_config(config, overrides)
+        cfg = load(OperatorConfig, config, overrides)
         asyncio.run(daemon.run(cfg))
 
 

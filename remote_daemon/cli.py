@@ -26,6 +26,8 @@ from shared.cli import (
     VizWebPortOpt,
     ZenohConfigOpt,
     cli_errors,
+    given_overrides,
+    path_text,
     run_cli,
     viz_overrides,
     zenoh_overrides,
@@ -108,19 +110,21 @@ def run(
         mode, connect, listen, zenoh_config, session, security=security, insecure=insecure
     )
     overrides.update(viz_overrides(viz, viz_address, viz_rrd, viz_web_port))
-    for key, value in (
-        ("duration_s", duration_s),
-        ("scene_file", None if scene is None else str(scene)),
-        ("outputs.ink_csv", None if ink_csv is None else str(ink_csv)),
-        ("outputs.stats_json", None if stats_json is None else str(stats_json)),
-        ("mismatch.enabled", False if no_algorithm else None),
-        ("monitor.enabled", False if no_monitor else None),
-        ("observer.measurement_delay_ms", measurement_delay_ms),
-        ("robot.controller_hz", controller_hz),
-        ("controller", controller),
-    ):
-        if value is not None:
-            overrides[key] = value
+    overrides.update(
+        given_overrides(
+            (
+                ("duration_s", duration_s),
+                ("scene_file", path_text(scene)),
+                ("outputs.ink_csv", path_text(ink_csv)),
+                ("outputs.stats_json", path_text(stats_json)),
+                ("mismatch.enabled", False if no_algorithm else None),
+                ("monitor.enabled", False if no_monitor else None),
+                ("observer.measurement_delay_ms", measurement_delay_ms),
+                ("robot.controller_hz", controller_hz),
+                ("controller", controller),
+            )
+        )
+    )
     with cli_errors():
         cfg = load(RemoteConfig, config, overrides)
         asyncio.run(daemon.run(cfg))

@@ -32,7 +32,7 @@ file's values stay. :func:`run_cli` catches
 from __future__ import annotations
 
 import socket
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -114,18 +114,28 @@ VizWebPortOpt = Annotated[
 ]
 
 
+def given_overrides(pairs: Iterable[tuple[str, object]]) -> dict[str, object]:
+    """The dotted ``(key, value)`` overrides of the options that were given (value not None)."""
+    return {key: value for key, value in pairs if value is not None}
+
+
+def path_text(path: Path | None) -> str | None:
+    """A path option as the config takes it: its text, or None when it was not given."""
+    return None if path is None else str(path)
+
+
 def viz_overrides(
     viz: str | None, address: str | None, rrd: Path | None, web_port: int | None
 ) -> dict[str, object]:
     """Dotted config overrides of the --viz options that were given."""
-    rrd_path = None if rrd is None else str(rrd)
-    given = {
-        "viz.mode": viz,
-        "viz.address": address,
-        "viz.rrd_path": rrd_path,
-        "viz.web_port": web_port,
-    }
-    return {k: v for k, v in given.items() if v is not None}
+    return given_overrides(
+        (
+            ("viz.mode", viz),
+            ("viz.address", address),
+            ("viz.rrd_path", path_text(rrd)),
+            ("viz.web_port", web_port),
+        )
+    )
 
 
 def zenoh_overrides(
