@@ -33,7 +33,7 @@ the observation does not matter). :meth:`MotionLaw.to_dict` is the wire form.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Literal
 
 from shared import quat
@@ -158,24 +158,21 @@ class MotionLaw:
             "base_orientation_xyzw": list(self.base_orientation_xyzw),
         }
         if self.lateral is not None:
-            lat = self.lateral
-            out["lateral"] = {
-                "axis": list(lat.axis),
-                "amplitude_m": lat.amplitude_m,
-                "speed_m_s": lat.speed_m_s,
-                "profile": lat.profile,
-                "phase_s": lat.phase_s,
-            }
+            out["lateral"] = _part_dict(self.lateral)
         if self.tilt is not None:
-            tl = self.tilt
-            out["tilt"] = {
-                "axis": list(tl.axis),
-                "amplitude_rad": tl.amplitude_rad,
-                "period_s": tl.period_s,
-                "profile": tl.profile,
-                "phase_s": tl.phase_s,
-            }
+            out["tilt"] = _part_dict(self.tilt)
         return out
+
+
+def _part_dict(part: Lateral | Tilt) -> dict[str, Any]:
+    """A lateral or tilt law's wire dict: its fields in declaration order, the axis a list."""
+    out = {f.name: getattr(part, f.name) for f in fields(part)}
+    out["axis"] = list(part.axis)
+    return out
+
+
+_LATERAL_KEYS = tuple(f.name for f in fields(Lateral))
+_TILT_KEYS = tuple(f.name for f in fields(Tilt))
 
 
 # ---------------------------------------------------------------------------- parsing
@@ -247,9 +244,7 @@ def parse_motion(motion: dict[str, Any], where: str = "motion") -> MotionLaw:
     if isinstance(epoch, bool) or not isinstance(epoch, int):
         raise SceneError(f"{where}.epoch_ns = {epoch!r}: must be an integer")
     lateral = None
-    part = _part(
-        motion, "lateral", ("axis", "amplitude_m", "speed_m_s", "profile", "phase_s"), where
-    )
+    part = _part(motion, "lateral", _LATERAL_KEYS, where)
     if part is not None:
         lat, w = part
         amp = _num(lat, "amplitude_m", w)
@@ -266,7 +261,7 @@ def parse_motion(motion: dict[str, Any], where: str = "motion") -> MotionLaw:
             _num(lat, "phase_s", w, 0.0),
         )
     tilt = None
-    part = _part(motion, "tilt", ("axis", "amplitude_rad", "period_s", "profile", "phase_s"), where)
+    part = _part(motion, "tilt", _TILT_KEYS, where)
     if part is not None:
         tl, w = part
         period = _num(tl, "period_s", w)
