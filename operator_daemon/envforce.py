@@ -29,7 +29,7 @@ import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, model_validator
 
-from operator_daemon.frames import Vec3
+from operator_daemon.frames import Vec3, cap_norm
 from shared.config import Frozen
 
 if TYPE_CHECKING:
@@ -140,16 +140,6 @@ class Proximity:
     normal: Vec3  # unit, from the obstacle towards the device point
 
 
-def cap_force(f: Vec3, limit: float) -> Vec3:
-    """``f`` scaled down (direction kept) to a norm of at most ``limit`` (plain tuples, for
-    the tick's hot path)."""
-    mag = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-    if mag <= limit:
-        return f
-    s = limit / mag
-    return (f[0] * s, f[1] * s, f[2] * s)
-
-
 class TwinObstacles:
     """Environment force from the twin: near twin objects flagged as obstacles the device gets
     F_max·exp(λ_F·d) along the obstacle normal on top of the rendered contact force, the sum
@@ -193,7 +183,7 @@ class TwinObstacles:
         env = self._force(pos)
         self.force_n = env
         if env[0] or env[1] or env[2]:
-            return cap_force((force[0] + env[0], force[1] + env[1], force[2] + env[2]), self._max_n)
+            return cap_norm((force[0] + env[0], force[1] + env[1], force[2] + env[2]), self._max_n)
         return force
 
     def clear(self) -> None:
@@ -260,4 +250,4 @@ class TwinObstacles:
             mag = env_force_magnitude(d, ef.F_max_n, ef.d_f_m)
             if mag > 0.0:
                 fx, fy, fz = fx + mag * n[0], fy + mag * n[1], fz + mag * n[2]
-        return cap_force((fx, fy, fz), self._max_n)
+        return cap_norm((fx, fy, fz), self._max_n)

@@ -7,6 +7,7 @@ the wire format. Plain tuples of floats are several times faster than numpy for 
     transform_point(pose, p)        pose ∘ p        (a point in the pose's frame → world)
     inverse_transform_point(pose, p) pose⁻¹ ∘ p     (a world point → the pose's frame)
     compose(a, b)                    a ∘ b
+    cap_norm(v, limit)               v scaled down (direction kept) to a norm ≤ limit
 
 The rotations are :mod:`shared.quat`'s (one implementation for both daemons), under the
 names the operator's modules use: quat_mul, quat_conj, quat_rotate, quat_angle, slerp,
@@ -14,6 +15,8 @@ quat_from_axis_angle.
 """
 
 from __future__ import annotations
+
+import math
 
 from shared import quat as qt
 
@@ -49,3 +52,13 @@ def inverse_transform_point(pose: Pose, p: Vec3) -> Vec3:
 def compose(a: Pose, b: Pose) -> Pose:
     """The pose ``a ∘ b`` (b given in a's frame)."""
     return transform_point(a, b[0]), quat_mul(a[1], b[1])
+
+
+def cap_norm(v: Vec3, limit: float) -> Vec3:
+    """``v`` scaled down (direction kept) to a norm of at most ``limit`` (a force against the
+    device's cap, a velocity against a speed limit)."""
+    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if n <= limit:
+        return v
+    s = limit / n
+    return (v[0] * s, v[1] * s, v[2] * s)

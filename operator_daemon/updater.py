@@ -32,7 +32,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from operator_daemon.frames import Pose, Quat, Vec3, quat_angle, slerp
+from operator_daemon.frames import Pose, Quat, Vec3, cap_norm, quat_angle, slerp
 from shared.config import Frozen
 from shared.motion import MotionLaw
 
@@ -80,14 +80,6 @@ class _Track:
     has_obs_velocity: bool = False
     defer_since_ns: int | None = None
     dirty: bool = True
-
-
-def _clamp_norm(v: Vec3, limit: float) -> Vec3:
-    n = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if n <= limit:
-        return v
-    s = limit / n
-    return (v[0] * s, v[1] * s, v[2] * s)
 
 
 class ModelUpdater:
@@ -151,7 +143,7 @@ class ModelUpdater:
         c = self.config
         step = math.dist(position_m, tr.obs_x)
         if velocity_m_s is not None:
-            tr.obs_v = _clamp_norm(velocity_m_s, c.max_speed_m_s)
+            tr.obs_v = cap_norm(velocity_m_s, c.max_speed_m_s)
             tr.has_obs_velocity = True
         elif tr.obs_ns is not None and observed_ns > tr.obs_ns:
             if step > c.jump_threshold_m:
@@ -165,7 +157,7 @@ class ModelUpdater:
                     (position_m[2] - tr.obs_x[2]) / dt,
                 )
                 ov = tr.obs_v
-                tr.obs_v = _clamp_norm(
+                tr.obs_v = cap_norm(
                     (
                         ov[0] + w * (est[0] - ov[0]),
                         ov[1] + w * (est[1] - ov[1]),
@@ -256,7 +248,7 @@ class ModelUpdater:
                     ax = w2 * (gx[0] - x[0]) + w2z * (gv[0] - v[0])
                     ay = w2 * (gx[1] - x[1]) + w2z * (gv[1] - v[1])
                     az = w2 * (gx[2] - x[2]) + w2z * (gv[2] - v[2])
-                    v = _clamp_norm((v[0] + h * ax, v[1] + h * ay, v[2] + h * az), c.max_speed_m_s)
+                    v = cap_norm((v[0] + h * ax, v[1] + h * ay, v[2] + h * az), c.max_speed_m_s)
                     x = (x[0] + h * v[0], x[1] + h * v[1], x[2] + h * v[2])
                 tr.x, tr.v = x, v
                 ang = quat_angle(tr.q, gq)
