@@ -38,21 +38,15 @@ from dataclasses import dataclass, field
 from itertools import count
 
 from shared.errors import ConfigError, WireError
+from shared.wire.messages import ModelChunk
 
 _NS_PER_S = 1_000_000_000
 
 
-@dataclass(frozen=True, slots=True)
-class Chunk:
-    """One piece of a model-update payload: ``data`` is bytes
-    ``[index·chunk_bytes, …)`` of a payload of ``total_bytes`` in ``count`` pieces."""
-
-    object_id: int
-    version: int
-    index: int
-    count: int
-    total_bytes: int
-    data: bytes
+#: One piece of a model-update payload: ``data`` is bytes ``[index·chunk_bytes, …)`` of a
+#: payload of ``total_bytes`` in ``count`` pieces. It is the wire message itself, so what
+#: :meth:`ModelSendQueue.pop_ready` hands out goes straight to ``encode_message``.
+Chunk = ModelChunk
 
 
 class PutResult(enum.Enum):

@@ -248,7 +248,7 @@ class SceneSnapshot:
 
 
 class ChunkLike(Protocol):
-    """Anything with the fields of a model chunk (e.g. shared.priority's Chunk)."""
+    """Anything with the fields of a model chunk."""
 
     @property
     def object_id(self) -> int: ...
@@ -280,7 +280,7 @@ class ModelChunk:
 
     @classmethod
     def from_chunk(cls, chunk: ChunkLike) -> ModelChunk:
-        """Convert any object with the chunk fields (e.g. ``shared.priority.Chunk``)."""
+        """Convert any object with the chunk fields."""
         return cls(
             chunk.object_id,
             chunk.version,
