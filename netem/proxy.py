@@ -107,6 +107,13 @@ def _family(host: str) -> socket.AddressFamily:
         return socket.AF_INET  # a host name: resolved as IPv4
 
 
+def _udp_socket(host: str) -> socket.socket:
+    """A datagram socket for ``host``'s address family with the large receive buffer."""
+    sock = socket.socket(_family(host), socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+    return sock
+
+
 class ProxyConfig(Frozen):
     """What ``teleop-netem proxy`` runs."""
 
@@ -336,6 +343,11 @@ class _Forwarder:
     def clients(self) -> int:
         raise NotImplementedError
 
+    def _cannot_listen(self, err: OSError) -> TransportError:
+        """The error for a listen address the OS refused (in use, not a local address, …)."""
+        where = f"{self.proto} {format_addr(self.listen)}"
+        return TransportError(f"cannot listen on {where}: {err.strerror or err}")
+
     def snapshot(self, now_ns: int) -> dict[str, Any]:
         return {
             "proto": self.proto,
@@ -370,15 +382,12 @@ class UdpForwarder(_Forwarder):
 
     def open(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
-        sock = socket.socket(_family(self.listen[0]), socket.SOCK_DGRAM)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+        sock = _udp_socket(self.listen[0])
         try:
             sock.bind(self.listen)
         except OSError as err:
             sock.close()
-            raise TransportError(
-                f"cannot listen on udp {format_addr(self.listen)}: {err.strerror or err}"
-            ) from None
+            raise self._cannot_listen(err) from None
         sock.setblocking(False)
         self._sock = sock
         self.bound = sock.getsockname()[:2]
@@ -400,8 +409,7 @@ class UdpForwarder(_Forwarder):
     def _upstream_for(self, client: Any) -> socket.socket:
         up = self._upstream.get(client)
         if up is None:
-            up = socket.socket(_family(self.target[0]), socket.SOCK_DGRAM)
-            up.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+            up = _udp_socket(self.target[0])
             up.setblocking(False)
             up.connect(self.target)
             self._upstream[client] = up
@@ -526,9 +534,7 @@ class TcpForwarder(_Forwarder):
                 self._accept, host=self.listen[0], port=self.listen[1]
             )
         except OSError as err:
-            raise TransportError(
-                f"cannot listen on tcp {format_addr(self.listen)}: {err.strerror or err}"
-            ) from None
+            raise self._cannot_listen(err) from None
         self.bound = self._server.sockets[0].getsockname()[:2]
 
     async def close(self) -> None:
