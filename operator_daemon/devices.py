@@ -476,24 +476,21 @@ def make_device(
     """Build the device ``cfg`` names. Scripted patterns (and CSV paths with
     ``csv_frame = 'board'``) follow ``board_frame``; files are read now (ConfigError if bad)."""
     ws = Workspace(cfg.workspace_min_m, cfg.workspace_max_m)
-    if cfg.kind == "scripted":
+    if cfg.kind in ("scripted", "csv"):
+        path: Path
+        if cfg.kind == "scripted":
+            path, frame = Pattern.from_config(cfg.pattern), board_frame
+        else:
+            assert cfg.csv_path is not None  # checked by the config validator
+            path = CsvPath.load(cfg.csv_path)
+            frame = board_frame if cfg.csv_frame == "board" else None
         return ScriptedDevice(
-            Pattern.from_config(cfg.pattern),
-            board_frame,
-            max_force_n=cfg.max_force_n,
-            workspace=ws,
-            home_position_m=cfg.home_position_m,
-        )
-    if cfg.kind == "csv":
-        assert cfg.csv_path is not None  # checked by the config validator
-        frame = board_frame if cfg.csv_frame == "board" else None
-        return ScriptedDevice(
-            CsvPath.load(cfg.csv_path),
+            path,
             frame,
             max_force_n=cfg.max_force_n,
             workspace=ws,
             home_position_m=cfg.home_position_m,
-            engage_from_path=True,
+            engage_from_path=cfg.kind == "csv",  # a CSV path's engage column
         )
     if cfg.kind == "replay":
         assert cfg.replay_path is not None
