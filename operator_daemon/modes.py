@@ -228,36 +228,36 @@ class ModeStage:
         self._raw_state: DeviceState | None = None
         self._mapped_last: tuple[Vec3, int] | None = None
 
-    def _leave_identity(self) -> None:
+    def _switching(
+        self, what: str, old: ControlMode | AxisLock, new: ControlMode | AxisLock
+    ) -> bool:
+        """Whether a switch from ``old`` to ``new`` must reach the mapper: not when it changes
+        nothing and the stage is still the identity. Before it does, the stage leaves the
+        identity (re-anchoring the mapper at the last raw reading); a change is counted and
+        logged."""
+        if new == old and self.identity:
+            return False
         if self.identity:
             self.identity = False
             raw = self._raw_state
             if raw is not None:
                 self.mapper.reset(raw.position_m, raw.orientation_xyzw)
+        if new != old:
+            self._counters["mode_switches"] += 1
+            log.info("%s %s -> %s", what, old.value, new.value)
+        return True
 
     def set_mode(self, mode: ControlMode | str, now_ns: int) -> None:
         """Switch the control mode at run time (re-anchors: the target does not jump)."""
         new = ControlMode(mode)
-        modes = self.mapper
-        if new == modes.mode and self.identity:
-            return
-        self._leave_identity()
-        if new != modes.mode:
-            self._counters["mode_switches"] += 1
-            log.info("control mode %s -> %s", modes.mode.value, new.value)
-        modes.set_mode(new, now_ns)
+        if self._switching("control mode", self.mapper.mode, new):
+            self.mapper.set_mode(new, now_ns)
 
     def set_lock(self, lock: AxisLock | str) -> None:
         """Change the axis lock at run time (re-anchors like a mode switch)."""
         new = AxisLock(lock)
-        modes = self.mapper
-        if new == modes.lock and self.identity:
-            return
-        self._leave_identity()
-        if new != modes.lock:
-            self._counters["mode_switches"] += 1
-            log.info("axis lock %s -> %s", modes.lock.value, new.value)
-        modes.set_lock(new)
+        if self._switching("axis lock", self.mapper.lock, new):
+            self.mapper.set_lock(new)
 
     def map(self, state: DeviceState, now_ns: int) -> DeviceState:
         """The device reading mapped by the control mode (the identity in plain direct)."""
