@@ -34,7 +34,6 @@ from operator_daemon.twin import Twin
 from operator_daemon.vizout import OperatorView
 from shared.binding import Announce, PeerBinding
 from shared.clock import ClockFilter
-from shared.errors import WireError
 from shared.jitter import JitterBuffer
 from shared.loop import PeriodStats, overload_values
 from shared.transport import FifoInbox, Publisher
@@ -48,8 +47,8 @@ from shared.wire.messages import (
     SessionStart,
     SessionStop,
     Status,
+    decode_counted,
     decode_expected,
-    decode_message,
     encode_message,
 )
 
@@ -202,10 +201,8 @@ class LinkHealth:
         self._drain_status(now_ns)
         c = self._counters
         for rec in self._control.drain():
-            try:
-                msg = decode_message(rec.payload)
-            except WireError:
-                c["malformed_dropped"] += 1
+            msg = decode_counted(rec.payload, c)
+            if msg is None:
                 continue
             if isinstance(msg, ClockReply):
                 t1 = self._probes.pop(msg.probe_id, None)

@@ -25,7 +25,7 @@ from typing import Any
 from operator_daemon.config import OperatorConfig
 from operator_daemon.twin import ApplyResult, Twin
 from operator_daemon.updater import ModelUpdater
-from shared.errors import SceneError, WireError
+from shared.errors import SceneError
 from shared.keys import Keys
 from shared.motion import parse_motion
 from shared.transport import FifoInbox, Transport
@@ -36,7 +36,7 @@ from shared.wire.messages import (
     ObjectRemoved,
     SceneSnapshot,
     SnapshotRequest,
-    decode_message,
+    decode_counted,
     encode_message,
 )
 
@@ -124,10 +124,8 @@ class ModelSync:
                 self.snapshot_pending = False
                 snap = None
                 for payload in replies_q.popleft():
-                    try:
-                        m = decode_message(payload)
-                    except WireError:
-                        c["malformed_dropped"] += 1
+                    m = decode_counted(payload, c)
+                    if m is None:
                         continue
                     if isinstance(m, SceneSnapshot):
                         snap = m
@@ -140,10 +138,8 @@ class ModelSync:
         if self._snapshot_due_ns is not None and now_ns >= self._snapshot_due_ns:
             self.request(now_ns, "late-join")
         for rec in self._inbox.drain():
-            try:
-                msg = decode_message(rec.payload)
-            except WireError:
-                c["malformed_dropped"] += 1
+            msg = decode_counted(rec.payload, c)
+            if msg is None:
                 continue
             if isinstance(msg, (ObjectAdded, ObjectRemoved, GeometryUpdate, ImpedanceUpdate)):
                 self._apply(msg, now_ns)

@@ -86,6 +86,7 @@ from shared.wire.messages import (
     SessionStop,
     SnapshotRequest,
     Status,
+    decode_counted,
     decode_expected,
     decode_message,
     encode_message,
@@ -347,10 +348,8 @@ class RemoteCore:
 
     def _drain_control(self, now_ns: int) -> None:
         for rec in self._ctl_in.drain():
-            try:
-                msg = decode_message(rec.payload)
-            except WireError:
-                self.counters["malformed_dropped"] += 1
+            msg = decode_counted(rec.payload, self.counters)
+            if msg is None:
                 continue
             if isinstance(msg, ClockProbe):
                 self.counters["clock_probes"] += 1

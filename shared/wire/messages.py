@@ -954,16 +954,26 @@ __all__ = [
 M = TypeVar("M")
 
 
+def decode_counted(
+    data: bytes | bytearray | memoryview, counters: dict[str, int]
+) -> Message | None:
+    """``data`` decoded as a message, or None with ``counters["malformed_dropped"]`` raised
+    by one when it does not decode: the receivers' drop policy (count, drop, go on)."""
+    try:
+        return decode_message(data)
+    except WireError:
+        counters["malformed_dropped"] += 1
+        return None
+
+
 def decode_expected(
     data: bytes | bytearray | memoryview, cls: type[M], counters: dict[str, int]
 ) -> M | None:
     """``data`` decoded as a ``cls`` message, or None with ``counters["malformed_dropped"]``
     raised by one when it does not decode or is another kind of message (the receivers'
     drop policy for a key that carries one message type)."""
-    try:
-        msg = decode_message(data)
-    except WireError:
-        counters["malformed_dropped"] += 1
+    msg = decode_counted(data, counters)
+    if msg is None:
         return None
     if not isinstance(msg, cls):
         counters["malformed_dropped"] += 1
