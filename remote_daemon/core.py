@@ -558,8 +558,9 @@ class RemoteCore:
         # showed the tool at 0.44 m/s over 20 ms under load while its true speed stayed
         # within the 0.25 m/s cap (the fuzz bench); inline (state of this tick) it is 0
         age_ns = now_ns - st.now_ns
-        self.state_age_ns.append(age_ns)
-        self.tool_speed.add(st.now_ns, st.tool_position_m)  # on the robot's own timeline
+        if st.now_ns > 0:  # a stage process that has not stepped yet has no time (0)
+            self.state_age_ns.append(age_ns)
+            self.tool_speed.add(st.now_ns, st.tool_position_m)  # on the robot's own timeline
         dt = min(max(age_ns, 0), STATE_PREDICT_MAX_NS) / 1e9
         ee = st.tool_position_m
         if dt > 0.0:

@@ -460,3 +460,20 @@ def test_a_publish_first_core_says_a_hold_in_the_tick_that_decides_it() -> None:
     # one extra sample (the hold's), the rest one per tick; sequence numbers stay unique
     assert len({s.seq for s in got}) == len(got) == 200 + 1
     core.close()
+
+
+def test_a_stage_that_has_not_stepped_gives_no_state_age() -> None:
+    """A stage process's first output (before its first step) has no time (0): the state
+    age the stats report is the age of stepped states only (a demo read a 1 382 s maximum,
+    the machine's uptime)."""
+    net, core = make(0.0)
+    lag = _LaggingStage(core.stage, 0, (0.0, 0.0, 0.0))
+    core.stage = lag  # type: ignore[assignment]
+    core._inline = False  # publish first: tick 0 reads the state before any step (time 0)
+    t0 = 1_382_000 * MS
+    for k in range(10):
+        net.deliver_due(t0 + k * MS)  # type: ignore[attr-defined]
+        core.tick(t0 + k * MS)
+    ages = core.stats()["state_age_ms"]
+    assert ages["max"] == pytest.approx(1.0)  # the previous tick's step, 1 ms before
+    core.close()
