@@ -493,6 +493,17 @@ class _Runner:
 AUTOGROUP = Path("/proc/self/autogroup")
 
 
+def autogroup_in_effect() -> bool:
+    """Whether this process is scheduled in an autogroup. The kernel prints the file empty
+    when the process's task group is a cgroup's (a systemd service or a container with the
+    cpu controller): there the cgroup, not the session, shares the CPU, and a group nice value
+    has no effect."""
+    try:
+        return AUTOGROUP.read_text().startswith("/autogroup-")
+    except OSError:
+        return False
+
+
 def _own_autogroup(value: int) -> bool:
     """With the kernel's autogroup scheduling on (the default of desktop distributions),
     CFS shares the CPU between *sessions* first and applies nice values only within one: a
@@ -500,7 +511,7 @@ def _own_autogroup(value: int) -> bool:
     99 Hz of 250 (measured; the drawing strayed 27 mm). So the stage opens a session of its
     own (it ignores SIGINT anyway: its daemon stops it) and gives that session's group the
     nice value. Returns whether it did; without autogroup (or refused) nothing changes."""
-    if not AUTOGROUP.exists():
+    if not autogroup_in_effect():
         return False
     try:
         if os.getsid(0) != os.getpid():

@@ -158,8 +158,28 @@ def test_the_hand_off_keeps_what_the_stage_and_the_core_use() -> None:
     assert got.contact == c and got.cmd_seq == 41 and got.monitor_counts == {"SPEED_LIMITED": 3}
 
 
+def test_no_autogroup_of_its_own_where_a_cgroup_schedules(tmp_path, monkeypatch) -> None:
+    """In a cgroup's task group the kernel prints the autogroup file empty: the stage keeps
+    its session (no setsid) and says it has no group of its own."""
+    import os
+
+    from remote_daemon import stage_proc
+
+    empty = tmp_path / "autogroup"
+    empty.write_text("")
+    monkeypatch.setattr(stage_proc, "AUTOGROUP", empty)
+    sid = os.getsid(0)
+    assert not stage_proc.autogroup_in_effect()
+    assert stage_proc._own_autogroup(5) is False
+    assert os.getsid(0) == sid and empty.read_text() == ""
+    monkeypatch.setattr(stage_proc, "AUTOGROUP", tmp_path / "absent")
+    assert not stage_proc.autogroup_in_effect()
+
+
 @pytest.mark.skipif(
-    not Path("/proc/self/autogroup").exists(), reason="kernel without autogroup scheduling"
+    not Path("/proc/self/autogroup").exists()
+    or not Path("/proc/self/autogroup").read_text().startswith("/autogroup-"),
+    reason="no autogroup scheduling for this process (kernel without it, or a cgroup's group)",
 )
 def test_the_stage_takes_a_scheduling_group_of_its_own() -> None:
     """Autogroup shares the CPU between sessions before nice values apply: the stage opens
