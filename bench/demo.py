@@ -204,6 +204,14 @@ def summary_lines(res: Any, score: dict[str, float], loops: dict[str, float]) ->
         f"{_fmt(age.get('p50'), '', 2)} / {_fmt(age.get('p99'), '', 2)} / "
         f"{_fmt(age.get('max'), ' ms', 2)} old (predicted to the send time)"
     )
+    st = rem.get("stage_period") or {}
+    if st:
+        lines.append(
+            f"stage process loop: {_fmt(st.get('rate_hz'), ' Hz', 1)}, period p99 / p99.9 / max "
+            f"{_fmt(st.get('period_p99_ms'), '', 2)} / {_fmt(st.get('period_p999_ms'), '', 2)} / "
+            f"{_fmt(st.get('period_max_ms'), ' ms', 1)}, step p50 / p99 "
+            f"{_fmt(st.get('step_p50_us'), '', 0)} / {_fmt(st.get('step_p99_us'), ' µs', 0)}"
+        )
     return lines
 
 
@@ -242,6 +250,7 @@ def demo_options(
     viz_rrd: bool = True,
     sched_fifo_priority: int | None = DEFAULT_FIFO_PRIORITY,
     controller: str | None = None,
+    stage_sched_fifo: int | None = None,
     tls: bool = False,
 ) -> Any:
     """The demo's :class:`bench.live.LiveOptions` (also what ``teleop-bench profile`` runs)."""
@@ -262,7 +271,8 @@ def demo_options(
         session="demo",
         viz_rrd=viz_rrd,
         sched_fifo_priority=sched_fifo_priority,
-        remote_args=() if controller is None else ("--controller", controller),
+        remote_args=(() if controller is None else ("--controller", controller))
+        + (() if stage_sched_fifo is None else ("--stage-sched-fifo", str(stage_sched_fifo))),
         tls=tls,
     )
 
@@ -500,6 +510,15 @@ def register(app: typer.Typer) -> None:
                 "pipeline and robot in the daemon's own tick)"
             ),
         ] = None,
+        stage_sched_fifo: Annotated[
+            int | None,
+            typer.Option(
+                min=0,
+                max=99,
+                help="teleop-remote --stage-sched-fifo: the controller process's SCHED_FIFO "
+                "priority (default: its own, 0, the normal class)",
+            ),
+        ] = None,
         tls: Annotated[
             bool,
             typer.Option(
@@ -535,6 +554,7 @@ def register(app: typer.Typer) -> None:
             seed=seed,
             sched_fifo_priority=sched_fifo,
             controller=controller,
+            stage_sched_fifo=stage_sched_fifo,
             tls=tls,
         )
         console.print(

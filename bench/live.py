@@ -48,6 +48,7 @@ import csv
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -238,6 +239,20 @@ def scheduling_of(log: Sequence[str], requested: int | None) -> str:
         if "sched_fifo_priority" in line and "refused" in line:
             return "normal (SCHED_FIFO refused)"
     return "unknown"
+
+
+def stage_scheduling_of(log: Sequence[str]) -> str:
+    """The controller process's scheduling class, from the remote's log (the stage logs
+    through ``logging``: ``INFO shared.realtime: …`` for its SCHED_FIFO set-up, a warning when
+    its nice value is refused)."""
+    fifo = re.compile(r"^INFO shared\.realtime: 1 kHz thread in SCHED_FIFO, priority (\d+)")
+    nice_refused = False
+    for line in log:
+        m = fifo.match(line)
+        if m:
+            return f"SCHED_FIFO {m.group(1)}"
+        nice_refused = nice_refused or ("stage_nice" in line and "refused" in line)
+    return "normal (nice refused)" if nice_refused else "normal"
 
 
 def read_ink_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -705,6 +720,9 @@ class LiveSession:
                     self.operator.stderr_lines if self.operator else [], o_fifo
                 ),
                 "remote": scheduling_of(self.remote.stderr_lines if self.remote else [], o_fifo),
+                "controller process": stage_scheduling_of(
+                    self.remote.stderr_lines if self.remote else []
+                ),
                 "emulator": self.proxy_scheduling,
                 **({"router": self.router_scheduling} if self.opts.tls else {}),
             },

@@ -100,6 +100,15 @@ def run(
             "their own process beside the daemon) or inline (in the daemon's 1 kHz tick).",
         ),
     ] = None,
+    stage_sched_fifo: Annotated[
+        int | None,
+        typer.Option(
+            "--stage-sched-fifo",
+            help="SCHED_FIFO priority of the controller process (1-99; default 0: the normal "
+            "class at stage_nice). See docs/e2e.md before raising it: on 2 cores the real-time "
+            "processes then near the kernel's real-time limit.",
+        ),
+    ] = None,
     viz: VizOpt = None,
     viz_address: VizAddressOpt = None,
     viz_rrd: VizRrdOpt = None,
@@ -122,6 +131,7 @@ def run(
                 ("observer.measurement_delay_ms", measurement_delay_ms),
                 ("robot.controller_hz", controller_hz),
                 ("controller", controller),
+                ("stage_sched_fifo_priority", stage_sched_fifo),
             )
         )
     )

@@ -789,6 +789,7 @@ class RemoteCore:
             ),
             "state_age_ms": _percentiles_ms(self.state_age_ns.values()),
             "tool_speed_max_m_s": self.tool_speed.max_m_s,
+            "stage_period": res.get("stage_period"),  # the stage process's loop (None inline)
         }
         if self.period_stats is not None:
             s = self.period_stats.summary()

@@ -25,6 +25,7 @@ the stage process has died.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 import logging
@@ -50,6 +51,7 @@ from remote_daemon.robot import MarkerContact, RobotState
 from remote_daemon.scene import DEFAULT_SCENE, Scene, SceneConfig, load_scene
 from remote_daemon.stage import ControlStage, StageInput, StageOutput
 from shared.errors import DeviceError
+from shared.loop import PeriodStats
 from shared.wire.kinematic import ObjectState, OperatorSample
 
 log = logging.getLogger(__name__)
@@ -434,6 +436,7 @@ class _Runner:
         self._stale = False
         self._ticks = 0
         self.stop = False
+        self.period_stats: PeriodStats | None = None  # the stage's own 1 kHz loop (main sets it)
 
     def ready(self) -> None:
         now = time.monotonic_ns()
@@ -470,6 +473,10 @@ class _Runner:
                 res["connected_s"] = (
                     (now_ns - self._connected_ns) / 1e9 if self._connected_ns else None
                 )
+                # the stage's own loop: a gap of a controller period or more between two of
+                # its steps is a controller tick without a fresh command
+                if self.period_stats is not None:
+                    res["stage_period"] = dataclasses.asdict(self.period_stats.summary())
                 self._res.write({"req": stats_req, "results": res})
         if not self._connected:
             return
@@ -575,6 +582,7 @@ def main(argv: list[str] | None = None) -> int:
     # millisecond, not at its microsecond (the 250 Hz controller ticks on the robot's own
     # schedule), and the short sleeps cost 6-8 % of a core in the normal class
     loop = DeadlineLoop(1_000_000, step, on_start=on_start, coarse_margin_ns=0)
+    runner.period_stats = loop.stats
     runner.ready()
     with interpreter_tuning(rt):
         try:

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from bench.live import scheduling_of
+from bench.live import scheduling_of, stage_scheduling_of
 from shared.realtime import DEFAULT_FIFO_PRIORITY, RealtimeConfig, loop_thread_setup
 
 
@@ -42,6 +42,17 @@ def test_scheduling_of_reads_the_daemon_log() -> None:
     assert scheduling_of(log, 10) == "SCHED_FIFO 10"
     assert scheduling_of(log, 0) == "normal"
     assert scheduling_of([], 10) == "unknown"
+
+
+def test_stage_scheduling_of_reads_the_controller_process_line() -> None:
+    """The remote's log carries the daemon's line and its controller process's (through
+    logging): the stage's class is read from its own line only."""
+    daemon = "teleop-remote: 1 kHz thread in SCHED_FIFO, priority 10 (and 8 other threads)"
+    stage = "INFO shared.realtime: 1 kHz thread in SCHED_FIFO, priority 7 (and 2 other threads)"
+    assert stage_scheduling_of([daemon, stage]) == "SCHED_FIFO 7"
+    assert stage_scheduling_of([daemon]) == "normal"
+    refused = "WARNING remote_daemon.stage_proc: stage_nice = -10 refused (EPERM): …"
+    assert stage_scheduling_of([daemon, refused]) == "normal (nice refused)"
 
 
 def test_fifo_never_leaks_to_children_or_outlives_the_run() -> None:

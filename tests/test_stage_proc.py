@@ -79,6 +79,10 @@ def test_a_stage_process_follows_holds_when_its_daemon_stalls_and_stops() -> Non
         # its own running time (1.5 + 0.3 + 0.2 s driven), for its measured controller rate
         assert 1.9 < res["connected_s"] < 10.0
         assert res["counters"]["control_ticks"] / res["connected_s"] > 100.0  # of 250 Hz
+        # the stage's own loop: it stepped about every millisecond of its run
+        loop = res["stage_period"]
+        assert loop["steps"] > 1900 and 500.0 < loop["rate_hz"] < 1100.0
+        assert loop["period_p50_ms"] == pytest.approx(1.0, abs=0.5)
     finally:
         stage.close()
     assert stage._proc.poll() == 0  # a clean exit
