@@ -338,17 +338,11 @@ def held_and_resume_mm(
     displacement and there is no resume figure."""
     if resume_ns is None or not fault_ns < resume_ns < end_ns:
         return displacement_mm(rem, fault_ns, end_ns), None
-    held = np.array([r[2:] for r in rem if fault_ns <= r[0] < resume_ns], dtype=float)
-    after = np.array([r[2:] for r in rem if resume_ns <= r[0] <= end_ns], dtype=float)
-    if len(held) == 0 or len(after) == 0:
+    # from where it was held (its mean position while held), beyond its spread then
+    deviation = displacement_from_before_mm(rem, resume_ns, end_ns, resume_ns - fault_ns)
+    if deviation is None:
         return displacement_mm(rem, fault_ns, end_ns), None
-    # from where it was held (its last held position), beyond its spread while held
-    noise = float(np.max(np.linalg.norm(held - held[-1], axis=1)))
-    deviation = float(np.max(np.linalg.norm(after - held[-1], axis=1)))
-    return (
-        displacement_mm(rem, fault_ns, resume_ns - 1),
-        round(max(0.0, deviation - noise) * 1000.0, 3),
-    )
+    return displacement_mm(rem, fault_ns, resume_ns - 1), deviation
 
 
 def displacement_from_before_mm(

@@ -9,7 +9,7 @@ from pydantic import Field, model_validator
 
 from remote_daemon.estimator import EstimatorConfig
 from remote_daemon.mismatch import MismatchConfig
-from remote_daemon.monitor import MAX_SPEED_M_S, MonitorConfig
+from remote_daemon.monitor import MAX_SPEED_M_S, MonitorConfig, speed_range_error
 from remote_daemon.observer import ObserverConfig
 from remote_daemon.robot import TOOL_DOWN_XYZW, SimRobotConfig
 from shared.config import Frozen, ZenohConfig
@@ -104,9 +104,7 @@ class RemoteConfig(Frozen):
 
     @model_validator(mode="after")
     def _speeds(self) -> RemoteConfig:
-        if self.monitor.v_min_m_s >= self.max_speed_m_s:
-            raise ValueError(
-                f"monitor.v_min_m_s must be below max_speed_m_s={self.max_speed_m_s}, "
-                f"got {self.monitor.v_min_m_s}"
-            )
+        why = speed_range_error(self.monitor.v_min_m_s, self.max_speed_m_s)
+        if why is not None:
+            raise ValueError(why)
         return self

@@ -89,6 +89,18 @@ MAX_SPEED_M_S = 0.25
 # ----------------------------------------------------------------------------- formulas
 
 
+def speed_range_error(v_min_m_s: float, max_speed_m_s: float) -> str | None:
+    """Why a Cartesian speed limit does not fit the monitor (the sigmoid needs v_min below
+    it, the culling range is sized for at most :data:`MAX_SPEED_M_S`), or None. The one rule,
+    for :class:`StateMonitor` and for the remote's configuration at start."""
+    if v_min_m_s < max_speed_m_s <= MAX_SPEED_M_S:
+        return None
+    return (
+        f"max_speed_m_s must be in (monitor.v_min_m_s={v_min_m_s}, {MAX_SPEED_M_S}] m/s, "
+        f"got {max_speed_m_s}"
+    )
+
+
 def sigmoid_speed(speed: float, value: float, threshold: float, v_min: float) -> float:
     """Spec 03's sigmoid law: the speed allowed for ``speed`` at ``value`` (|det| or distance)
     below ``threshold``.
@@ -629,11 +641,9 @@ class StateMonitor:
         self.arm = arm
         self.model = model
         self.config = config or MonitorConfig()
-        if not self.config.v_min_m_s < max_speed_m_s <= MAX_SPEED_M_S:
-            raise ConfigError(
-                f"max_speed_m_s must be in (v_min_m_s={self.config.v_min_m_s}, {MAX_SPEED_M_S}] "
-                f"m/s, got {max_speed_m_s}"
-            )
+        why = speed_range_error(self.config.v_min_m_s, max_speed_m_s)
+        if why is not None:
+            raise ConfigError(why)
         self.max_speed_m_s = float(max_speed_m_s)
         self.counts: Counter[StatusCode] = Counter()
         self._obstacles: list[Obstacle] = []

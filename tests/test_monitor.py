@@ -738,3 +738,22 @@ def test_obstacles_from_shapes_and_the_wire() -> None:
     box.move((0.0, 0.0, 0.0), (0.0, 0.0, 2.0, 0.0))
     assert box.version == v + 1 and box.quat == (0.0, 0.0, 1.0, 0.0)
     np.testing.assert_allclose(box.normal_at([0.0, 0.15, 0.0]), [0, 1, 0], atol=1e-12)
+
+
+def test_one_speed_rule_for_the_monitor_and_the_remote_config() -> None:
+    """v_min below the Cartesian speed limit, the limit at most MAX_SPEED_M_S: the remote's
+    configuration refuses at start what the monitor would refuse, naming both values."""
+    import pydantic
+
+    from remote_daemon.config import RemoteConfig
+    from remote_daemon.monitor import speed_range_error
+    from shared.errors import ConfigError
+
+    assert speed_range_error(0.001, 0.25) is None
+    for v_min, limit in ((0.01, 0.01), (0.01, 0.005)):
+        why = speed_range_error(v_min, limit)
+        assert why is not None and f"v_min_m_s={v_min}" in why and f"got {limit}" in why
+        with pytest.raises(pydantic.ValidationError, match="must be in"):
+            RemoteConfig(max_speed_m_s=limit, monitor={"v_min_m_s": v_min})
+        with pytest.raises(ConfigError, match="must be in"):
+            StateMonitor(PointRobot(), MonitorConfig(v_min_m_s=v_min), max_speed_m_s=limit)
