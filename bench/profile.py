@@ -29,8 +29,10 @@ py-spy reads another process's memory: it needs root (or ``CAP_SYS_PTRACE``, or
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import html
+import os
 import re
 import shutil
 import signal
@@ -48,6 +50,13 @@ import typer
 from shared.errors import TeleopError
 
 DAEMONS = ("remote", "operator")
+CONTROLLER = "controller"  # the remote's controller process (remote_daemon.stage_proc)
+# the recorders' SCHED_FIFO priority above the daemons' (when those run real-time): in the
+# normal class py-spy itself waits behind the real-time processes and samples a daemon only
+# when it blocks, so its profile over-counts what ends in a syscall (measured in the demo: a
+# Zenoh put read 12 % of the remote's samples and 80 % of its tick, against 24 µs of a 219 µs
+# tick timed in place; 430 samples of an expected 3 000)
+RECORDER_FIFO_ABOVE = 5
 DEFAULT_RATE_HZ = 200
 DEFAULT_DURATION_S = 20.0
 LEAD_OUT_S = 2.0  # stop recording this long before the operator's run ends
@@ -294,6 +303,47 @@ class Recorder:
         return err or ""
 
 
+def controller_pid(remote_pid: int) -> int | None:
+    """The remote daemon's controller process (its child running ``remote_daemon.stage_proc``),
+    or None (``--controller inline``, or not started yet)."""
+    for task in Path(f"/proc/{remote_pid}/task").glob("*/children"):
+        try:
+            children = task.read_text().split()
+        except OSError:
+            continue
+        for child in children:
+            try:
+                cmd = Path(f"/proc/{child}/cmdline").read_bytes()
+            except OSError:
+                continue
+            if b"remote_daemon.stage_proc" in cmd:
+                return int(child)
+    return None
+
+
+def _fifo(priority: int | None) -> Any:
+    """A ``preexec_fn`` putting the recorder (before exec: all its threads) in SCHED_FIFO;
+    refused, it stays in the normal class (:func:`recorder_class` tells)."""
+    if not priority:
+        return None
+
+    def setup() -> None:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+
+    return setup
+
+
+def recorder_class(pid: int) -> str:
+    """The scheduling class a recorder runs in ("SCHED_FIFO n" or "normal")."""
+    try:
+        if os.sched_getscheduler(pid) == os.SCHED_FIFO:
+            return f"SCHED_FIFO {os.sched_getparam(pid).sched_priority}"
+    except OSError:
+        return "unknown"
+    return "normal"
+
+
 def start_recorders(
     pids: Mapping[str, int],
     out_dir: Path,
@@ -301,15 +351,17 @@ def start_recorders(
     rate_hz: int,
     duration_s: float,
     native: bool = False,
+    fifo_priority: int | None = None,
 ) -> list[Recorder]:
-    """One raw recorder per daemon in :data:`DAEMONS` → ``<out_dir>/<name>.raw.txt``."""
+    """One raw recorder per process in ``pids`` (the daemons, and the controller process
+    if it runs) → ``<out_dir>/<name>.raw.txt``; in SCHED_FIFO ``fifo_priority`` if given."""
     py_spy = find_py_spy()
     recs = []
-    for name in DAEMONS:
+    for name, pid in pids.items():
         output = out_dir / f"{name}.raw.txt"
         output.unlink(missing_ok=True)
         argv = py_spy_argv(
-            py_spy, pids[name], "raw", output, rate_hz=rate_hz, duration_s=duration_s, native=native
+            py_spy, pid, "raw", output, rate_hz=rate_hz, duration_s=duration_s, native=native
         )
         proc = subprocess.Popen(
             argv,
@@ -317,6 +369,7 @@ def start_recorders(
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
+            preexec_fn=_fifo(fifo_priority),  # one syscall before exec: no locks, no imports
         )
         recs.append(Recorder(name, output, proc))
     return recs
@@ -415,10 +468,23 @@ def register(app: typer.Typer) -> None:
         opts = demo_options(profile=profile, duration_s=duration_s, viz_rrd=viz)
         record_s = max(1.0, duration_s - LEAD_OUT_S)
         recorders: list[Recorder] = []
+        rt = opts.sched_fifo_priority
+        fifo = min(99, rt + RECORDER_FIFO_ABOVE) if rt else None
 
         def attach(pids: Mapping[str, int]) -> dict[str, int]:
+            targets = {name: pids[name] for name in DAEMONS}
+            stage = controller_pid(pids["remote"])
+            if stage is not None:
+                targets[CONTROLLER] = stage
             recorders.extend(
-                start_recorders(pids, out_dir, rate_hz=rate, duration_s=record_s, native=native)
+                start_recorders(
+                    targets,
+                    out_dir,
+                    rate_hz=rate,
+                    duration_s=record_s,
+                    native=native,
+                    fifo_priority=fifo,
+                )
             )
             return {f"py-spy {r.name}": r.proc.pid for r in recorders}
 
@@ -433,14 +499,26 @@ def register(app: typer.Typer) -> None:
                     LiveSession(opts, out_dir), console, extra_pids=extra, on_started=attach
                 )
         finally:
+            classes = {r.name: recorder_class(r.proc.pid) for r in recorders}
             errors = {r.name: r.finish(timeout_s=30.0) for r in recorders}
         summaries: dict[str, ProfileSummary] = {}
-        for name in DAEMONS:
+        for name in [r.name for r in recorders]:
             if not (out_dir / f"{name}.raw.txt").exists():
                 err = " | ".join(e.strip() for k, e in errors.items() if k == name and e.strip())
                 raise ProfileError(f"py-spy wrote no profile of the {name} daemon: {err[-400:]}")
             summaries[name] = write_outputs(name, out_dir, rate_hz=rate, record_s=record_s, top=top)
         header = run_header(res, cpu, opts, rate_hz=rate, record_s=record_s)
+        header.append("")
+        header.append(
+            "Recorders' scheduling: "
+            + ", ".join(f"{k} {v}" for k, v in classes.items())
+            + (
+                " (below real-time daemons: a recorder samples them only when they block, "
+                "the shares are biased toward system calls)"
+                if rt and any(not v.startswith("SCHED_FIFO") for v in classes.values())
+                else ""
+            )
+        )
         md = out_dir / "profile.md"
         md.write_text(markdown(summaries, rate_hz=rate, record_s=record_s, header=header, top=top))
         console.rule("profile")
@@ -455,5 +533,5 @@ def register(app: typer.Typer) -> None:
                     markup=False,
                     soft_wrap=True,
                 )
-        console.print(f"flamegraphs: {out_dir / 'remote.svg'} {out_dir / 'operator.svg'}")
+        console.print("flamegraphs: " + " ".join(str(out_dir / f"{n}.svg") for n in summaries))
         console.print(f"summary: {md}", highlight=False)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -15,12 +16,14 @@ import pytest
 from bench.cli import app
 from bench.profile import (
     ProfileError,
+    controller_pid,
     find_py_spy,
     flamegraph_svg,
     frame_key,
     markdown,
     parse_raw,
     py_spy_argv,
+    recorder_class,
     start_recorders,
     summarise,
     write_outputs,
@@ -132,10 +135,18 @@ def test_recorders_profile_a_real_process(tmp_path: Path) -> None:
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None and proc.stdout.readline() == "up\n"  # start-up done
+        fifo = 20 if os.geteuid() == 0 else None
         recs = start_recorders(
-            {"remote": proc.pid, "operator": proc.pid}, tmp_path, rate_hz=100, duration_s=1.0
+            {"remote": proc.pid, "operator": proc.pid},
+            tmp_path,
+            rate_hz=100,
+            duration_s=1.0,
+            fifo_priority=fifo,
         )
         assert [r.name for r in recs] == ["remote", "operator"]  # one raw recorder each
+        # above real-time daemons (root): the recorders run real-time themselves
+        expected = "SCHED_FIFO 20" if fifo else "normal"
+        assert [recorder_class(r.proc.pid) for r in recs] == [expected, expected]
         errors = [r.finish(timeout_s=30.0) for r in recs]
     finally:
         proc.kill()
@@ -145,3 +156,27 @@ def test_recorders_profile_a_real_process(tmp_path: Path) -> None:
         assert s.total > 20, errors
         assert dict(s.inclusive)["busy (<string>)"] == s.total
         assert (tmp_path / f"{name}.svg").stat().st_size > 500
+
+
+def test_controller_pid_finds_the_remotes_controller_process() -> None:
+    """The controller process is the remote's child running remote_daemon.stage_proc; any
+    other child is not it."""
+    code = (
+        "import subprocess, sys, time\n"
+        "a = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(30)'])\n"
+        "b = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(30)',"
+        " 'remote_daemon.stage_proc'])\n"
+        "print(a.pid, b.pid, flush=True)\n"
+        "time.sleep(30)\n"
+    )
+    parent = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        assert parent.stdout is not None
+        other, stage = (int(x) for x in parent.stdout.readline().split())
+        assert controller_pid(parent.pid) == stage
+        assert controller_pid(other) is None  # no children at all
+    finally:
+        os.killpg(parent.pid, signal.SIGKILL)
+        parent.communicate()
