@@ -336,16 +336,12 @@ class OperatorCore:
         releases now go to the model updater as observations (and the monitor flags)."""
         c = self.counters
         binding = self.remote_binding
+        admit = binding.admit
         for rec in self._kin.drain():
-            try:
-                s = decode_remote(rec.payload)
-            except WireError:
-                c["malformed_dropped"] += 1
-                continue
-            if not binding.accepts(s.session_tag):
-                # not the bound remote's: another session's, a second or forged remote's, or
-                # any before the remote has announced itself (within a second of start)
-                c["foreign_dropped" if binding.bound else "unbound_dropped"] += 1
+            # the bound remote's only: not another session's, a second or forged remote's,
+            # nor any before the remote has announced itself (within a second of start)
+            s = admit(rec.payload, decode_remote, c)
+            if s is None:
                 continue
             why = self._gate.check(
                 s.ee_position_m,

@@ -421,16 +421,12 @@ class RemoteCore:
     def _drain_kinematics(self, now_ns: int) -> None:
         c = self.counters
         binding = self.binding
+        admit = binding.admit
         for rec in self._kin.drain():
-            try:
-                s = decode_operator(rec.payload)
-            except WireError:
-                c["malformed_dropped"] += 1
-                continue
-            if not binding.accepts(s.session_tag):
-                # not the bound operator's: another session's, a second operator's, or any
-                # operator's before one has announced itself
-                c["foreign_dropped" if binding.bound else "unbound_dropped"] += 1
+            # the bound operator's only: not another session's, a second operator's, nor
+            # any operator's before one has announced itself
+            s = admit(rec.payload, decode_operator, c)
+            if s is None:
                 continue
             arrival = rec.arrival_ns + self._shift_ns
             why = self._gate.check(

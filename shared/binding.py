@@ -24,10 +24,21 @@ probability 1/65 536, and are then not told apart.
 
 from __future__ import annotations
 
+from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any, Protocol, TypeVar
 
+from shared.errors import WireError
 from shared.keys import instance_tag
+
+
+class _Tagged(Protocol):
+    @property
+    def session_tag(self) -> int: ...
+
+
+S = TypeVar("S", bound=_Tagged)
 
 
 class Announce(Enum):
@@ -82,6 +93,23 @@ class PeerBinding:
     def accepts(self, tag: int) -> bool:
         """Whether a kinematic sample with ``tag`` comes from the bound peer."""
         return self.tag is not None and tag == self.tag
+
+    def admit(
+        self, payload: Any, decode: Callable[[Any], S], counters: MutableMapping[str, int]
+    ) -> S | None:
+        """The first two steps of each daemon's kinematic drain, per sample: decode it
+        (malformed: counted ``malformed_dropped``, dropped) and keep it only if it carries
+        the bound peer's tag (another session's, a second or forged peer's: ``foreign_dropped``;
+        any before a peer has announced itself: ``unbound_dropped``). None: dropped."""
+        try:
+            s = decode(payload)
+        except WireError:
+            counters["malformed_dropped"] += 1
+            return None
+        if self.tag is None or s.session_tag != self.tag:
+            counters["foreign_dropped" if self.epoch is not None else "unbound_dropped"] += 1
+            return None
+        return s
 
     def seen(self, now_ns: int) -> None:
         """A sample of the bound peer arrived: it is alive."""

@@ -235,3 +235,29 @@ def test_a_forged_remote_moves_nothing_in_the_twin_and_restarts_nothing() -> Non
         assert abs(y) < 1e-3, y  # the twin board stayed where the real remote sees it
     finally:
         core.close()
+
+
+def test_admit_decodes_then_keeps_the_bound_peers_samples_only() -> None:
+    """Each drain's first steps: malformed → counted and dropped; before any peer announced
+    → unbound; another instance's tag → foreign; the bound peer's → the decoded sample."""
+    from collections import Counter
+
+    from shared.wire.kinematic import OperatorSample, decode_operator, encode_operator
+
+    b = PeerBinding("s", timeout_ns=10**9)
+    c: Counter[str] = Counter()
+
+    def sample(epoch: int) -> bytes:
+        s = OperatorSample(
+            instance_tag("s", epoch), 1, 5, (0.1, 0.0, 0.2), (0.0, 0.0, 0.0, 1.0),
+            (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), engaged=True,
+        )  # fmt: skip
+        return encode_operator(s)
+
+    assert b.admit(b"\x00garbage", decode_operator, c) is None
+    assert b.admit(sample(7), decode_operator, c) is None  # nobody announced yet
+    b.announce(7, 0)
+    assert b.admit(sample(8), decode_operator, c) is None  # another instance's tag
+    got = b.admit(sample(7), decode_operator, c)
+    assert got is not None and got.seq == 1 and got.ee_position_m == pytest.approx((0.1, 0.0, 0.2))
+    assert c == {"malformed_dropped": 1, "unbound_dropped": 1, "foreign_dropped": 1}
