@@ -188,11 +188,7 @@ class ObjectEstimator:
             tr.x += tr.vx * dt
             tr.y += tr.vy * dt
             tr.z += tr.vz * dt
-            q = self._qp
-            p12, p22 = tr.p12, tr.p22
-            tr.p11 += dt * (2.0 * p12 + dt * p22) + q * dt * dt * dt / 3.0
-            tr.p12 = p12 + dt * p22 + 0.5 * q * dt * dt
-            tr.p22 = p22 + q * dt
+            tr.p11, tr.p12, tr.p22 = _cv_predict(tr.p11, tr.p12, tr.p22, self._qp, dt)
         ex, ey, ez = mx - tr.x, my - tr.y, mz - tr.z
         if ex * ex + ey * ey + ez * ez > self._reset_m2:
             self.resets += 1
@@ -200,27 +196,18 @@ class ObjectEstimator:
             tr.vx = tr.vy = tr.vz = 0.0
             tr.p11, tr.p12, tr.p22 = self._var_m2, 0.0, self.config.initial_speed_m_s**2
         else:  # update
-            p11, p12 = tr.p11, tr.p12
-            s = p11 + self._var_m2
-            k1, k2 = p11 / s, p12 / s
+            k1, k2, tr.p11, tr.p12, tr.p22 = _cv_update(tr.p11, tr.p12, tr.p22, self._var_m2)
             tr.x += k1 * ex
             tr.y += k1 * ey
             tr.z += k1 * ez
             tr.vx += k2 * ex
             tr.vy += k2 * ey
             tr.vz += k2 * ez
-            tr.p22 -= k2 * p12
-            tr.p11 = (1.0 - k1) * p11
-            tr.p12 = (1.0 - k1) * p12
         # -- orientation (error state, world frame): predict ---------------------------
         if dt > 0.0:
             if tr.wx != 0.0 or tr.wy != 0.0 or tr.wz != 0.0:
                 tr.q = _exp_mul(tr.wx * dt, tr.wy * dt, tr.wz * dt, tr.q)
-            q = self._qo
-            r12, r22 = tr.r12, tr.r22
-            tr.r11 += dt * (2.0 * r12 + dt * r22) + q * dt * dt * dt / 3.0
-            tr.r12 = r12 + dt * r22 + 0.5 * q * dt * dt
-            tr.r22 = r22 + q * dt
+            tr.r11, tr.r12, tr.r22 = _cv_predict(tr.r11, tr.r12, tr.r22, self._qo, dt)
         rx, ry, rz = _innovation(obs.orientation_xyzw, tr.q)
         if rx * rx + ry * ry + rz * rz > self._reset_rad * self._reset_rad:
             self.resets += 1
@@ -229,16 +216,11 @@ class ObjectEstimator:
             tr.r11, tr.r12 = self._var_rad2, 0.0
             tr.r22 = self.config.initial_angular_speed_rad_s**2
         else:
-            r11, r12 = tr.r11, tr.r12
-            s = r11 + self._var_rad2
-            k1, k2 = r11 / s, r12 / s
+            k1, k2, tr.r11, tr.r12, tr.r22 = _cv_update(tr.r11, tr.r12, tr.r22, self._var_rad2)
             tr.q = _exp_mul(k1 * rx, k1 * ry, k1 * rz, tr.q)
             tr.wx += k2 * rx
             tr.wy += k2 * ry
             tr.wz += k2 * rz
-            tr.r22 -= k2 * r12
-            tr.r11 = (1.0 - k1) * r11
-            tr.r12 = (1.0 - k1) * r12
 
     def _output(self, tr: _Track, now_ns: int) -> Observation:
         vel = (tr.vx, tr.vy, tr.vz)
@@ -299,3 +281,25 @@ def steady_state_bandwidth_rad_s(psd: float, noise: float, dt_s: float) -> float
     """The continuous-time natural frequency ω = (q / (σ²·dt))^¼ of the filter for a process
     spectral density ``psd``, a measurement σ ``noise`` and a measurement period ``dt_s``."""
     return math.sqrt(math.sqrt(psd / (noise * noise * dt_s)))
+
+
+def _cv_predict(
+    p11: float, p12: float, p22: float, q: float, dt: float
+) -> tuple[float, float, float]:
+    """The constant-velocity model's covariance (value, rate; shared by every axis of a
+    quantity) predicted over ``dt`` with white-acceleration intensity ``q``."""
+    return (
+        p11 + (dt * (2.0 * p12 + dt * p22) + q * dt * dt * dt / 3.0),
+        p12 + dt * p22 + 0.5 * q * dt * dt,
+        p22 + q * dt,
+    )
+
+
+def _cv_update(
+    p11: float, p12: float, p22: float, var: float
+) -> tuple[float, float, float, float, float]:
+    """A value measurement of variance ``var``: the gains (value, rate) and the updated
+    covariance ``(k1, k2, p11, p12, p22)``. Position and orientation use it alike."""
+    s = p11 + var
+    k1, k2 = p11 / s, p12 / s
+    return k1, k2, (1.0 - k1) * p11, (1.0 - k1) * p12, p22 - k2 * p12
