@@ -1328,27 +1328,6 @@ def test_a_valid_message_with_any_part_replaced_raises_only_wire_error(
         decode_message(pack(_replaced(tree, path, value)))
 
 
-def test_accept_for_session_counts_malformed_and_foreign_and_passes_the_rest() -> None:
-    from shared.wire import accept_for_session
-
-    good = OperatorSample(
-        session_tag=7,
-        seq=1,
-        send_ns=1,
-        ee_position_m=(0.1, 0.0, 0.2),
-        ee_orientation_xyzw=(0.0, 0.0, 0.0, 1.0),
-        ee_velocity_m_s=(0.0, 0.0, 0.0),
-        predicted_force_n=(0.0, 0.0, 0.0),
-    )
-    counters = {"malformed_dropped": 0, "foreign_dropped": 0}
-    assert accept_for_session(encode(good), decode_operator, 7, counters) == decode_operator(
-        encode(good)
-    )
-    assert accept_for_session(b"\x00garbage", decode_operator, 7, counters) is None
-    assert accept_for_session(encode(good), decode_operator, 8, counters) is None
-    assert counters == {"malformed_dropped": 1, "foreign_dropped": 1}
-
-
 def test_decode_expected_counts_garbage_and_other_kinds_as_malformed() -> None:
     from shared.wire.messages import Heartbeat, Status, decode_expected, encode_message
 

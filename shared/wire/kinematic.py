@@ -86,9 +86,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass, fields
-from typing import TypeVar
 
 from shared.errors import WireError
 
@@ -778,20 +776,21 @@ def _decode_remote(data: bytes, flags: int, n: int) -> RemoteSample:
     )
 
 
-def _header(data: bytes) -> tuple[int, int, int]:
+def _header(data: BytesLike) -> tuple[bytes, int, int, int]:
+    """``(data as bytes, kind, flags, object count)``; raises WireError."""
+    if type(data) is not bytes:
+        data = _as_bytes(data)
     if len(data) < 4:
         raise WireError(f"kinematic sample of {len(data)} bytes: too short for a header")
     version, kind, flags, n = data[:4]
     if version != KINEMATIC_VERSION:
         raise WireError(f"kinematic format version {version}, expected {KINEMATIC_VERSION}")
-    return kind, flags, n
+    return data, kind, flags, n
 
 
 def decode_operator(data: BytesLike) -> OperatorSample:
     """Decode an operator sample; raises WireError for anything else or anything invalid."""
-    if type(data) is not bytes:
-        data = _as_bytes(data)
-    kind, flags, n = _header(data)
+    data, kind, flags, n = _header(data)
     if kind != KIND_OPERATOR:
         raise WireError(f"kinematic kind {kind}, expected {KIND_OPERATOR} (operator)")
     return _decode_operator(data, flags, n)
@@ -799,9 +798,7 @@ def decode_operator(data: BytesLike) -> OperatorSample:
 
 def decode_remote(data: BytesLike) -> RemoteSample:
     """Decode a remote sample; raises WireError for anything else or anything invalid."""
-    if type(data) is not bytes:
-        data = _as_bytes(data)
-    kind, flags, n = _header(data)
+    data, kind, flags, n = _header(data)
     if kind != KIND_REMOTE:
         raise WireError(f"kinematic kind {kind}, expected {KIND_REMOTE} (remote)")
     return _decode_remote(data, flags, n)
@@ -809,34 +806,9 @@ def decode_remote(data: BytesLike) -> RemoteSample:
 
 def decode_kinematic(data: BytesLike) -> KinematicSample:
     """Decode an operator or remote sample, whichever ``data`` holds. Raises WireError."""
-    if type(data) is not bytes:
-        data = _as_bytes(data)
-    kind, flags, n = _header(data)
+    data, kind, flags, n = _header(data)
     if kind == KIND_OPERATOR:
         return _decode_operator(data, flags, n)
     if kind == KIND_REMOTE:
         return _decode_remote(data, flags, n)
     raise WireError(f"kinematic kind {kind}: unknown")
-
-
-K = TypeVar("K", OperatorSample, RemoteSample)
-
-
-def accept_for_session(
-    data: BytesLike,
-    decode: Callable[[BytesLike], K],
-    session_tag: int,
-    counters: MutableMapping[str, int],
-) -> K | None:
-    """The receivers' one policy for a kinematic payload: decode it, or count it in
-    ``counters["malformed_dropped"]`` and drop it; a sample of another session is counted in
-    ``counters["foreign_dropped"]`` and dropped. Returns the sample to use, or None."""
-    try:
-        sample = decode(data)
-    except WireError:
-        counters["malformed_dropped"] += 1
-        return None
-    if sample.session_tag != session_tag:
-        counters["foreign_dropped"] += 1
-        return None
-    return sample
