@@ -513,11 +513,20 @@ class ArmKinematics:
         self._collision_plan = (carriers, plan)
 
 
-def _solve(a: NDArray[np.float64], b: Vec) -> Vec:
-    """``a⁻¹·b`` by LAPACK's dgesv directly (numpy's solve is the same LU at 5× the call cost;
-    the two round differently in the last bit now and then); a singular ``a``: numpy's."""
+def solve_or_none(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """``a⁻¹·b`` (``b`` a vector or a matrix) by LAPACK's dgesv directly (numpy's solve is the
+    same LU at 5× the call cost; the two round differently in the last bit now and then); None
+    when the LU meets an exactly zero pivot (a singular ``a``). dgesv's ``x`` is a float64
+    array already, so it is returned as is (an ``np.asarray`` costs 0.1 µs, the whole call 1)."""
+    x: NDArray[np.float64]
     _, _, x, info = lapack.dgesv(a, b)
-    return np.asarray(x if info == 0 else np.linalg.solve(a, b), dtype=float)
+    return x if info == 0 else None
+
+
+def _solve(a: NDArray[np.float64], b: Vec) -> Vec:
+    """:func:`solve_or_none`; a singular ``a``: numpy's solve (it raises)."""
+    x = solve_or_none(a, b)
+    return np.asarray(np.linalg.solve(a, b), dtype=float) if x is None else x
 
 
 def _err_norm(err: Vec, start: int) -> float:

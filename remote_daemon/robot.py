@@ -37,9 +37,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field
-from scipy.linalg import lapack
 
-from remote_daemon.arm import DEFAULT_URDF, ArmKinematics
+from remote_daemon.arm import DEFAULT_URDF, ArmKinematics, solve_or_none
 from shared import quat as qt
 from shared.config import Frozen
 from shared.errors import DeviceError
@@ -390,9 +389,9 @@ class SimRobot(RobotDriver):
         J·Δq = Δx itself, not a damped version of it: M = J⁻¹ for a square Jacobian (the
         minimum-norm least-squares inverse J⁺ otherwise, or at an exact singularity)."""
         if jac.shape[0] == jac.shape[1]:
-            _, _, inv, info = lapack.dgesv(jac, self._eye)
-            if info == 0:
-                return np.asarray(inv, dtype=float)
+            inv = solve_or_none(jac, self._eye)
+            if inv is not None:
+                return inv
         return np.asarray(np.linalg.pinv(jac), dtype=float)
 
     def _cap(self, jac_lin: NDArray[np.float64], qd: Vec) -> tuple[Vec, bool]:
