@@ -25,6 +25,7 @@ SUITES: tuple[str, ...] = (
     "profile",
     "ticks",
     "faults",
+    "stage",
 )
 
 app = typer.Typer(

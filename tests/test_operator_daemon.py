@@ -15,6 +15,7 @@ from operator_daemon.config import OperatorConfig
 from shared.config import validate
 from shared.errors import ConfigError
 from shared.realtime import RealtimeConfig, interpreter_tuning, loop_thread_setup
+from tests.child_python import run_python
 
 
 def test_interpreter_tuning_is_applied_and_restored() -> None:
@@ -128,8 +129,6 @@ def test_sched_fifo_process_scope_reaches_every_thread_or_warns() -> None:
     """In a child process (never the test runner): every existing thread becomes SCHED_FIFO
     (with SCHED_RESET_ON_FORK: a process it starts is never real-time), or the refusal is a
     logged warning, never an exception."""
-    import subprocess
-
     code = (
         "import logging, os, threading\n"
         "logging.basicConfig(level=logging.INFO)\n"
@@ -141,9 +140,7 @@ def test_sched_fifo_process_scope_reaches_every_thread_or_warns() -> None:
         "pols = {os.sched_getscheduler(int(x)) & ~flag for x in os.listdir('/proc/self/task')}\n"
         "print('POLICIES', sorted(pols)); ev.set(); t.join()\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True
-    )
+    out = run_python(code)
     if "refused" in out.stderr:
         assert "POLICIES" in out.stdout
     else:

@@ -14,6 +14,7 @@ from remote_daemon.stage import StageInput
 from remote_daemon.stage_proc import ProcessStage, Slot, unpack_output
 from shared.errors import DeviceError
 from shared.wire.kinematic import OperatorSample
+from tests.child_python import run_python
 
 MS = 1_000_000
 
@@ -189,8 +190,6 @@ def test_the_stage_takes_a_scheduling_group_of_its_own() -> None:
     """Autogroup shares the CPU between sessions before nice values apply: the stage opens
     its own session and gives its group the nice value (in a child interpreter: setsid)."""
     import os
-    import subprocess
-    import sys
 
     code = (
         "import os\n"
@@ -198,9 +197,7 @@ def test_the_stage_takes_a_scheduling_group_of_its_own() -> None:
         "ok = _own_autogroup(-5 if os.geteuid() == 0 else 5)\n"
         "print(ok, os.getsid(0) == os.getpid(), open('/proc/self/autogroup').read().strip())\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True
-    ).stdout.split()
+    out = run_python(code).stdout.split()
     mine = Path("/proc/self/autogroup").read_text().split()[0]
     assert out[0] == "True" and out[1] == "True", out
     assert out[2] != mine  # another group than the test's

@@ -31,6 +31,7 @@ from shared.viz import (
     scalar_path,
 )
 from shared.viz_worker import FrameReader
+from tests.child_python import run_python
 
 RERUN = Path(sys.executable).parent / "rerun"
 ROOT = Path(__file__).resolve().parent.parent
@@ -416,8 +417,6 @@ def test_joint_vector_maps_onto_the_urdfs_joints_in_pybullets_order(urdf: str) -
     """The robot's q (PyBullet's movable joints, as remote_daemon.arm numbers them) feeds the
     URDF's joints one by one: the worker's order is PyBullet's."""
     import json
-    import subprocess
-    import sys
 
     import rerun.urdf as rru
 
@@ -435,9 +434,7 @@ def test_joint_vector_maps_onto_the_urdfs_joints_in_pybullets_order(urdf: str) -
         "print(json.dumps([i[1].decode() for i in infos "
         "if i[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)]))\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
-    )
+    out = run_python(code)
     pybullet_order = json.loads(out.stdout.strip().splitlines()[-1])
     assert pybullet_order
     tree = rru.UrdfTree.from_file_path(urdf_file(urdf))
