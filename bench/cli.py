@@ -26,6 +26,7 @@ SUITES: tuple[str, ...] = (
     "ticks",
     "faults",
     "stage",
+    "wire",
 )
 
 app = typer.Typer(
