@@ -4,13 +4,13 @@ drives, against MoveIt Servo's laws, in the same run.
 **Plant ≠ model** (spec 07). The plant is :class:`remote_daemon.robot.SimRobot` (pybullet_data
 xArm6, 0.1 m marker of 1 cm radius; IK seeded with the current joints, per-joint speed and
 acceleration limits, the 250 Hz controller, the tool-speed cap), stepped at 1 kHz. The command
-reaches it through :class:`Pipeline`, the remote's command stage (``ControlStage._control``)
-with a pluggable safety stage, on the stage's own parts (``remote_daemon.stage.rate_limit``
-and ``integrate``): the operator's target pose, the one Cartesian rate limit
-(``max_speed_m_s`` = 0.25 m/s, so a target that ran ahead is caught up at up to 0.25 m/s),
-the safety stage on the *measured* joints and the command's own twist over the control
-period, the command pose integrated from the corrected twist, ``robot.command``; the command
-stage runs 1 ms before each tick of the robot's controller schedule
+reaches it through :class:`Pipeline`, the remote's command pipeline itself
+(``remote_daemon.stage.command_pose``, what ``ControlStage._control`` runs) with a pluggable
+safety stage (``remote_daemon.stage.SafetyStage``): the operator's target pose, the one
+Cartesian rate limit (``max_speed_m_s`` = 0.25 m/s, so a target that ran ahead is caught up
+at up to 0.25 m/s), the safety stage on the *measured* joints and the command's own twist over
+the control period, the command pose integrated from the corrected twist, ``robot.command``;
+the command stage runs 1 ms before each tick of the robot's controller schedule
 (``robot.next_control_ns``), as in the remote. The monitor is configured as
 the remote configures it (``RemoteConfig().monitor``: th_det 0.008, det_stop 0.001 for the
 xArm6, d_stop 5 mm). Distances are measured with FCL on the robot's measured joints every
@@ -65,7 +65,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import fcl
 import numpy as np
@@ -77,7 +77,7 @@ from remote_daemon.arm import ArmKinematics
 from remote_daemon.config import RemoteConfig
 from remote_daemon.monitor import MonitorConfig, Obstacle, StateMonitor, th_dist
 from remote_daemon.robot import SimRobot, SimRobotConfig
-from remote_daemon.stage import integrate, rate_limit
+from remote_daemon.stage import SafetyStage, command_pose
 from shared import quat as qt
 
 Vec = NDArray[np.float64]
@@ -123,12 +123,6 @@ def min_distance(arm: ArmKinematics, obstacles: Sequence[Obstacle], q: Vec) -> f
 
 
 # ----------------------------------------------------------------------------- stages
-
-
-class Stage(Protocol):
-    """The safety stage of the command pipeline: the corrected twist for the commanded one."""
-
-    def __call__(self, q: Vec, twist: Vec, dt_s: float, now_ns: int) -> Vec: ...
 
 
 def servo_collision_scale(distance_m: float, threshold_m: float) -> float:
@@ -181,7 +175,8 @@ class ServoStage:
         self._scale = 1.0
         self.checks = 0
 
-    def __call__(self, q: Vec, twist: Vec, dt_s: float, now_ns: int) -> Vec:
+    def __call__(self, q: qt.Floats, twist: qt.Floats, dt_s: float, now_ns: int) -> list[float]:
+        q = np.asarray(q, dtype=float)
         out = np.array(twist, dtype=float)
         lin = float(np.linalg.norm(out[:3]))
         if lin > self.max_speed:
@@ -204,7 +199,7 @@ class ServoStage:
             step = jac.T @ np.linalg.solve(jac @ jac.T + SERVO_DLS_DAMPING**2 * np.eye(6), out)
             toward = float(np.linalg.cond(self.arm.jacobian(q + step * dt_s))) > kappa
             out *= servo_singularity_scale(kappa, toward)
-        return out
+        return out.tolist()
 
 
 class MonitorStage:
@@ -221,12 +216,12 @@ class MonitorStage:
         self.monitor.set_obstacles(obstacles)
         self.timings_us = timings_us
 
-    def __call__(self, q: Vec, twist: Vec, dt_s: float, now_ns: int) -> Vec:
+    def __call__(self, q: qt.Floats, twist: qt.Floats, dt_s: float, now_ns: int) -> list[float]:
         t0 = time.perf_counter()
         out = self.monitor.update(q, twist, dt_s).twist
         if self.timings_us is not None:
             self.timings_us.append((time.perf_counter() - t0) * 1e6)
-        return np.asarray(out, dtype=float)
+        return out.tolist()
 
 
 # ----------------------------------------------------------------------------- pipeline
@@ -249,13 +244,14 @@ Operator = Callable[[Vec], Vec]  # measured joints -> commanded twist (world fra
 
 
 class Pipeline:
-    """The remote's command stage (``ControlStage._control``) around a :class:`SimRobot`, with
-    ``stage`` as its safety stage (None: none); see the module docstring."""
+    """The remote's command pipeline (:func:`remote_daemon.stage.command_pose`, on the
+    command stage's schedule) around a :class:`SimRobot`, with ``stage`` as its safety stage
+    (None: none); see the module docstring."""
 
     def __init__(
         self,
         robot: SimRobot,
-        stage: Stage | None,
+        stage: SafetyStage | None,
         obstacles: Sequence[Obstacle] = (),
         *,
         max_speed_m_s: float = MAX_SPEED_M_S,
@@ -269,7 +265,7 @@ class Pipeline:
         self._commanded_tick_ns: int | None = None
         self.reanchor()
 
-    def set_stage(self, stage: Stage | None) -> None:
+    def set_stage(self, stage: SafetyStage | None) -> None:
         """The safety stage; the monitor predicts with this robot's controller (as the
         remote's stage hands it its robot)."""
         self.stage = stage
@@ -288,14 +284,19 @@ class Pipeline:
         return min_distance(self.robot.arm, self.obstacles, q) if self.obstacles else math.inf
 
     def _control(self, now_ns: int, dt_s: float) -> None:
-        st = self.robot.state()
-        # the remote's own rate limit and integration (remote_daemon.stage)
-        lin = rate_limit(self.target_pos, self.cmd_pos, self.max_speed, dt_s)
-        ang = np.asarray(qt.relative_rotvec(self.target_quat, self.cmd_quat)) / dt_s
-        twist = np.concatenate([lin, ang])
-        if self.stage is not None:
-            twist = self.stage(np.asarray(st.q, dtype=float), twist, dt_s, now_ns)
-        pos, quat = integrate(self.cmd_pos, self.cmd_quat, twist.tolist(), dt_s)
+        """One command: the remote's pipeline (rate limit → the safety stage on the measured
+        joints → the integrated command pose), then ``robot.command``."""
+        pos, quat = command_pose(
+            self.target_pos,
+            self.target_quat,
+            self.cmd_pos,
+            self.cmd_quat,
+            self.max_speed,
+            dt_s,
+            safety=self.stage,
+            q=self.robot.state().q,
+            now_ns=now_ns,
+        )
         self.cmd_pos, self.cmd_quat = np.array(pos), np.array(quat)
         self.robot.command(self.cmd_pos, self.cmd_quat, now_ns)
 
@@ -380,7 +381,7 @@ def make_stage(
     arm: ArmKinematics,
     obstacles: Sequence[Obstacle],
     timings_us: list[float] | None = None,
-) -> Stage | None:
+) -> SafetyStage | None:
     if method == "monitor":
         return MonitorStage(arm, obstacles, timings_us=timings_us)
     if method == "servo-default":

@@ -7,10 +7,13 @@ against the observed real ones; off: the operator's pose) → the one Cartesian 
 :class:`StateMonitor` on that twist, predicting with the robot's own controller
 (:class:`remote_daemon.monitor.ControllerModel`) → the command pose integrated once from the
 (corrected) twist (:func:`integrate`) → ``robot.command``; then the robot advances (its own IK
-and joint limits). One speed limit: ``max_speed_m_s`` is the rate limit, the monitor's culling
-range and the robot's tool speed cap (:meth:`ControlStage.set_speed_limit` lowers it at run
-time). One controller schedule, the robot's (``robot.next_control_ns``): the command stage
-runs one 1 ms tick before each of its ticks, so the two never load the same tick.
+and joint limits). From the target to the command pose it is one pure function,
+:func:`command_pose`, with the safety stage as its argument: here the monitor; the E6 bench
+(:mod:`bench.monitor`) runs the same function with MoveIt Servo's laws in its place. One
+speed limit: ``max_speed_m_s`` is the rate limit, the monitor's culling range and the robot's
+tool speed cap (:meth:`ControlStage.set_speed_limit` lowers it at run time). One controller
+schedule, the robot's (``robot.next_control_ns``): the command stage runs one 1 ms tick before
+each of its ticks, so the two never load the same tick.
 
 :class:`ControlStage` is pure (``now_ns`` in; no clock, no I/O): the remote core calls it in
 its tick (``controller = "inline"``: simulated-clock sessions and the tests), or
@@ -130,6 +133,44 @@ def integrate(
     )
     quat = qt.mul(qt.from_rotvec((wx * dt_s, wy * dt_s, wz * dt_s)), orientation_xyzw)
     return pos, quat
+
+
+Twist = tuple[float, float, float, float, float, float]
+_QUIET = (StatusCode.NO_WARNING,)  # the monitor's codes when nothing acted
+
+
+class SafetyStage(Protocol):
+    """The command pipeline's safety stage: the twist to command, for the rate-limited
+    ``twist`` (linear m/s, angular rad/s, world frame) over the control period ``dt_s``, at
+    the measured joints ``q`` and the time ``now_ns``. The remote's is the state monitor
+    (:meth:`ControlStage._monitored`); the E6 bench's baselines are MoveIt Servo's laws."""
+
+    def __call__(self, q: qt.Floats, twist: Twist, dt_s: float, now_ns: int) -> Sequence[float]: ...
+
+
+def command_pose(
+    target_m: qt.Floats,
+    target_xyzw: qt.Floats,
+    cmd_m: qt.Floats,
+    cmd_xyzw: qt.Floats,
+    max_speed_m_s: float,
+    dt_s: float,
+    *,
+    safety: SafetyStage | None = None,
+    q: qt.Floats = (),
+    now_ns: int = 0,
+) -> tuple[Vec3, qt.Quat]:
+    """One control period of the command pipeline, in one representation (the command's
+    twist over ``dt_s``), from the last command pose (``cmd_m``, ``cmd_xyzw``) toward the
+    target: the twist toward it (the one Cartesian rate limit, :func:`rate_limit`, at
+    ``max_speed_m_s``, and the rotation to the target's orientation over the period) →
+    ``safety`` at the measured joints ``q`` and ``now_ns`` (None: none) → the next command
+    pose, integrated once from the (corrected) twist (:func:`integrate`)."""
+    vx, vy, vz = rate_limit(target_m, cmd_m, max_speed_m_s, dt_s)
+    rx, ry, rz = qt.relative_rotvec(target_xyzw, cmd_xyzw)
+    twist: Twist = (vx, vy, vz, rx / dt_s, ry / dt_s, rz / dt_s)
+    out = twist if safety is None else safety(q, twist, dt_s, now_ns)
+    return integrate(cmd_m, cmd_xyzw, out, dt_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -411,24 +452,19 @@ class ControlStage:
             self._cmd_pos = st.tool_position_m
             self._cmd_quat = st.tool_orientation_xyzw
         prev_pos, prev_q = self._cmd_pos, self._cmd_quat
-        # the twist toward the target: the one Cartesian rate limit (also the re-anchoring
-        # after a hold), and the rotation to the target's orientation over this period
-        vx, vy, vz = rate_limit(res.position_m, prev_pos, self.speed_limit_m_s, dt_s)
-        rx, ry, rz = qt.relative_rotvec(res.orientation_xyzw, prev_q)
-        twist = (vx, vy, vz, rx / dt_s, ry / dt_s, rz / dt_s)
-        if cfg.monitor.enabled:
-            mres = self.monitor.update(st.q, np.array(twist), dt_s)
-            self.last_monitor = mres
-            acted = [code for code in mres.codes if code is not StatusCode.NO_WARNING]
-            for code in acted:
-                self.monitor_counts[code.name] += 1
-            intervening = bool(acted)
-            if intervening and not self.intervening:
-                c["monitor_interventions"] += 1
-            self.intervening = intervening
-            if intervening:
-                twist = tuple(mres.twist.tolist())  # type: ignore[assignment]
-        cmd, quat = integrate(prev_pos, prev_q, twist, dt_s)
+        # the one Cartesian rate limit (also the re-anchoring after a hold) → the monitor →
+        # the command pose integrated from the (corrected) twist
+        cmd, quat = command_pose(
+            res.position_m,
+            res.orientation_xyzw,
+            prev_pos,
+            prev_q,
+            self.speed_limit_m_s,
+            dt_s,
+            safety=self._monitored if cfg.monitor.enabled else None,
+            q=st.q,
+            now_ns=now_ns,
+        )
         dx, dy, dz = cmd[0] - prev_pos[0], cmd[1] - prev_pos[1], cmd[2] - prev_pos[2]
         step = math.sqrt(dx * dx + dy * dy + dz * dz)
         if step > self.max_command_step_m:
@@ -441,6 +477,23 @@ class ControlStage:
         if getattr(self.robot, "ticks", None) is None:
             self.executed_log.add(op.seq, now_ns)
         c["commands"] += 1
+
+    def _monitored(self, q: qt.Floats, twist: Twist, dt_s: float, now_ns: int) -> Sequence[float]:
+        """The state monitor as the pipeline's safety stage (:class:`SafetyStage`): its
+        corrected twist while it acts (``twist`` itself otherwise), counting what acted and
+        each intervention that starts."""
+        mres = self.monitor.update(q, np.array(twist), dt_s)
+        self.last_monitor = mres
+        codes = mres.codes
+        # the usual tick: nothing acted (NO_WARNING alone), nothing to filter
+        acted = () if codes == _QUIET else [c for c in codes if c is not StatusCode.NO_WARNING]
+        for code in acted:
+            self.monitor_counts[code.name] += 1
+        intervening = bool(acted)
+        if intervening and not self.intervening:
+            self.counters["monitor_interventions"] += 1
+        self.intervening = intervening
+        return mres.twist.tolist() if intervening else twist
 
     def _twin_poses(self, op: OperatorSample, now_ns: int) -> dict[int, Pose]:
         """The twin poses the operator rendered against: the ones its sample carries, and the

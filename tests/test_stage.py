@@ -12,7 +12,14 @@ import pytest
 from remote_daemon.config import RemoteConfig
 from remote_daemon.robot import SimRobot
 from remote_daemon.scene import DEFAULT_SCENE, Scene, load_scene
-from remote_daemon.stage import ControlStage, StageInput, integrate, rate_limit
+from remote_daemon.stage import (
+    ControlStage,
+    StageInput,
+    Twist,
+    command_pose,
+    integrate,
+    rate_limit,
+)
 from shared import quat as qt
 from shared.config import validate
 from shared.errors import ConfigError
@@ -45,6 +52,42 @@ def test_integrate_is_the_inverse_of_the_twist_toward_a_pose() -> None:
     pos, quat = integrate(start, q0, (*lin, *ang), 0.004)
     assert pos == pytest.approx(target, abs=1e-15)
     assert quat == pytest.approx(q1, abs=1e-15)
+
+
+def test_command_pose_is_the_rate_limited_twist_integrated_once() -> None:
+    start, q0 = (0.4, 0.0, 0.2), qt.from_axis_angle((0.0, 0.0, 1.0), 0.3)
+    q1 = qt.mul(qt.from_axis_angle((1.0, 0.0, 0.0), 0.002), q0)
+    # a target within one period's step is reached in that period
+    near = (0.4005, -0.0002, 0.2001)
+    pos, quat = command_pose(near, q1, start, q0, 0.25, 0.004)
+    assert pos == pytest.approx(near, abs=1e-15)
+    assert quat == pytest.approx(q1, abs=1e-15)
+    # one further away is approached at the speed limit, in its direction
+    pos, _ = command_pose((0.5, 0.0, 0.2), q0, start, q0, 0.25, 0.004)
+    assert pos == pytest.approx((0.4 + 0.25 * 0.004, 0.0, 0.2), abs=1e-15)
+
+
+def test_command_pose_integrates_what_the_safety_stage_returns() -> None:
+    seen: list[tuple[object, Twist, float, int]] = []
+
+    def halve(q: qt.Floats, twist: Twist, dt_s: float, now_ns: int) -> list[float]:
+        seen.append((q, twist, dt_s, now_ns))
+        return [0.5 * w for w in twist]
+
+    start, q0 = (0.4, 0.0, 0.2), (0.0, 0.0, 0.0, 1.0)
+    joints = (0.0, -0.5, -0.8, 0.0, 1.3, 0.0)
+    pos, quat = command_pose(
+        (0.5, 0.0, 0.2), q0, start, q0, 0.25, 0.004, safety=halve, q=joints, now_ns=7 * MS
+    )
+    # the stage saw the rate-limited twist, the measured joints and the time
+    assert seen == [(joints, pytest.approx((0.25, 0.0, 0.0, 0.0, 0.0, 0.0)), 0.004, 7 * MS)]
+    assert pos == pytest.approx((0.4 + 0.5 * 0.25 * 0.004, 0.0, 0.2), abs=1e-15)
+    assert quat == pytest.approx(q0)
+    # a stage that stops the command holds the command pose where it is
+    stop = command_pose(
+        (0.5, 0.0, 0.2), q0, start, q0, 0.25, 0.004, safety=lambda q, t, d, n: [0.0] * 6
+    )
+    assert stop == (start, pytest.approx(q0))
 
 
 def test_the_monitors_own_speed_field_is_gone_with_a_message_naming_it() -> None:
@@ -106,6 +149,24 @@ def test_one_speed_limit_lowered_at_run_time_bounds_command_and_tool() -> None:
     assert stage.max_command_step_m <= 0.1 * dt_s + 1e-12
     speed = np.linalg.norm(np.diff(np.array(path), axis=0), axis=1) / 1e-3
     assert 0.05 < float(speed.max()) <= 0.1 * 1.01
+    stage.close()
+
+
+def test_the_stages_safety_stage_passes_the_twist_unless_the_monitor_acts() -> None:
+    stage = _stage()
+    q = np.asarray(stage.robot.state().q)
+    free: Twist = (0.01, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert stage._monitored(q, free, 0.004, 0) is free
+    assert not stage.intervening
+    assert stage.counters["monitor_interventions"] == 0
+    # an angular speed beyond the monitor's cap: it acts, and the intervention is counted once
+    fast: Twist = (0.0, 0.0, 0.0, 0.0, 0.0, 100.0)
+    for k in range(3):
+        out = stage._monitored(q, fast, 0.004, k * 4 * MS)
+        assert abs(out[5]) < 100.0
+    assert stage.intervening
+    assert stage.counters["monitor_interventions"] == 1
+    assert stage.monitor_counts["SPEED_LIMITED"] == 3
     stage.close()
 
 
