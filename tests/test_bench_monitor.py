@@ -130,6 +130,34 @@ def test_the_pipeline_caps_a_runaway_target_at_the_rate_limit(arm: ArmKinematics
     assert r.travelled_m == pytest.approx(0.1, abs=0.01)  # 0.4 s at 0.25 m/s
 
 
+def test_the_safety_stage_gets_the_rate_limited_twist_on_the_measured_joints(
+    arm: ArmKinematics,
+) -> None:
+    """The bench's pipeline is the remote's (remote_daemon.stage.command_pose): the safety
+    stage sees the rate-limited twist, once per controller tick, and what it returns is what
+    the command integrates (here: a stop, so the tool stays put)."""
+    calls: list[tuple[np.ndarray, tuple[float, ...], float, int]] = []
+
+    def stop(q: Any, twist: Any, dt_s: float, now_ns: int) -> list[float]:
+        calls.append((np.array(q), tuple(twist), dt_s, now_ns))
+        return [0.0] * 6
+
+    robot = make_robot(arm)
+    p = Pipeline(robot, stop)
+    start = np.array(robot.state().tool_position_m)
+    q_start = np.array(robot.state().q)
+    r = p.run(constant([1.0, 0, 0, 0, 0, 0]), 0.1)
+    period_s = robot.control_period_ns / 1e9
+    assert len(calls) == round(0.1 / period_s)
+    for q, twist, dt_s, now_ns in calls:
+        assert dt_s == period_s
+        assert math.hypot(*twist[:3]) == pytest.approx(0.25)  # the one rate limit
+        assert now_ns % MS == 0
+        np.testing.assert_allclose(q, q_start)  # measured: held still by the stage
+    assert np.allclose(p.cmd_pos, start)
+    assert r.travelled_m < 1e-4
+
+
 def test_the_monitor_stops_the_real_plant_before_a_wall(arm: ArmKinematics) -> None:
     tip, _ = arm.fk(np.array([0.0, -0.5, -0.8, 0.0, 1.3, 0.0]))
     wall = Obstacle.box("wall", (0.1, 2.0, 2.0), (tip[0] + 0.08 + 0.05, 0.0, 0.5))
