@@ -75,9 +75,11 @@ def test_primitive_queries_are_exact_and_agree(p: Vec3) -> None:
         sd, c, n = shape.surface(p)
         assert sd == pytest.approx(reference_sd(shape, p), abs=1e-12), shape
         assert math.isclose(math.sqrt(sum(v * v for v in n)), 1.0, abs_tol=1e-12)
-        # the surface point is on the surface, and p lies along the normal from it
+        # the surface point is on the surface, and p lies along the normal from it (within
+        # 1e-12 of a sphere's centre the normal is a fixed choice, so p is found at |p| ≤
+        # 1e-12 along it: hypothesis found p = (0, 0, -6e-13), off by 1.2e-12)
         assert reference_sd(shape, c) == pytest.approx(0.0, abs=1e-12), shape
-        np.testing.assert_allclose(np.add(c, np.multiply(sd, n)), p, atol=1e-12)
+        np.testing.assert_allclose(np.add(c, np.multiply(sd, n)), p, atol=2.5e-12)
         assert shape.contains(p) == (sd <= 0.0)
         d, q = shape.closest(p)
         if sd <= 0.0:
