@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Protocol, TypeVar
 
-from shared.errors import WireError
 from shared.keys import instance_tag
+from shared.wire.messages import drop_malformed
 
 
 class _Tagged(Protocol):
@@ -101,13 +101,11 @@ class PeerBinding:
         (malformed: counted ``malformed_dropped``, dropped) and keep it only if it carries
         the bound peer's tag (another session's, a second or forged peer's: ``foreign_dropped``;
         any before a peer has announced itself: ``unbound_dropped``). None: dropped."""
-        try:
-            s = decode(payload)
-        except WireError:
-            counters["malformed_dropped"] += 1
+        s = drop_malformed(decode, payload, counters)
+        if s is None:
             return None
-        if self.tag is None or s.session_tag != self.tag:
-            counters["foreign_dropped" if self.epoch is not None else "unbound_dropped"] += 1
+        if not self.accepts(s.session_tag):
+            counters["foreign_dropped" if self.bound else "unbound_dropped"] += 1
             return None
         return s
 

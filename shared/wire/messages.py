@@ -48,7 +48,7 @@ from __future__ import annotations
 import math
 import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass, field, fields
 from types import UnionType
 from typing import (
@@ -952,22 +952,32 @@ __all__ = [
 
 
 M = TypeVar("M")
+D = TypeVar("D")
+T = TypeVar("T")
 
 
-def decode_counted(
-    data: bytes | bytearray | memoryview, counters: dict[str, int]
-) -> Message | None:
-    """``data`` decoded as a message, or None with ``counters["malformed_dropped"]`` raised
-    by one when it does not decode: the receivers' drop policy (count, drop, go on)."""
+def drop_malformed(
+    decode: Callable[[D], T], data: D, counters: MutableMapping[str, int]
+) -> T | None:
+    """``decode(data)``, or None with ``counters["malformed_dropped"]`` raised by one when it
+    raises WireError: the receivers' one drop policy (count, drop, go on), for messages
+    (:func:`decode_counted`) and kinematic samples (:meth:`shared.binding.PeerBinding.admit`)."""
     try:
-        return decode_message(data)
+        return decode(data)
     except WireError:
         counters["malformed_dropped"] += 1
         return None
 
 
+def decode_counted(
+    data: bytes | bytearray | memoryview, counters: MutableMapping[str, int]
+) -> Message | None:
+    """``data`` decoded as a message, or None, counted (:func:`drop_malformed`)."""
+    return drop_malformed(decode_message, data, counters)
+
+
 def decode_expected(
-    data: bytes | bytearray | memoryview, cls: type[M], counters: dict[str, int]
+    data: bytes | bytearray | memoryview, cls: type[M], counters: MutableMapping[str, int]
 ) -> M | None:
     """``data`` decoded as a ``cls`` message, or None with ``counters["malformed_dropped"]``
     raised by one when it does not decode or is another kind of message (the receivers'
