@@ -29,10 +29,8 @@ py-spy reads another process's memory: it needs root (or ``CAP_SYS_PTRACE``, or
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import html
-import os
 import re
 import shutil
 import signal
@@ -287,6 +285,7 @@ class Recorder:
     name: str
     output: Path
     proc: subprocess.Popen[str]
+    scheduling: str = "normal"  # its class: "SCHED_FIFO n", "normal" or "normal (refused)"
 
     def finish(self, timeout_s: float) -> str:
         """Wait for it to end (SIGINT — py-spy then writes what it has — if it has not by
@@ -321,29 +320,6 @@ def controller_pid(remote_pid: int) -> int | None:
     return None
 
 
-def _fifo(priority: int | None) -> Any:
-    """A ``preexec_fn`` putting the recorder (before exec: all its threads) in SCHED_FIFO;
-    refused, it stays in the normal class (:func:`recorder_class` tells)."""
-    if not priority:
-        return None
-
-    def setup() -> None:
-        with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-
-    return setup
-
-
-def recorder_class(pid: int) -> str:
-    """The scheduling class a recorder runs in ("SCHED_FIFO n" or "normal")."""
-    try:
-        if os.sched_getscheduler(pid) == os.SCHED_FIFO:
-            return f"SCHED_FIFO {os.sched_getparam(pid).sched_priority}"
-    except OSError:
-        return "unknown"
-    return "normal"
-
-
 def start_recorders(
     pids: Mapping[str, int],
     out_dir: Path,
@@ -355,6 +331,8 @@ def start_recorders(
 ) -> list[Recorder]:
     """One raw recorder per process in ``pids`` (the daemons, and the controller process
     if it runs) → ``<out_dir>/<name>.raw.txt``; in SCHED_FIFO ``fifo_priority`` if given."""
+    from bench.live import fifo_process
+
     py_spy = find_py_spy()
     recs = []
     for name, pid in pids.items():
@@ -369,9 +347,13 @@ def start_recorders(
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
-            preexec_fn=_fifo(fifo_priority),  # one syscall before exec: no locks, no imports
         )
-        recs.append(Recorder(name, output, proc))
+        rec = Recorder(name, output, proc)
+        if fifo_priority:
+            # every thread it has; the ones it starts later inherit the class
+            ok = fifo_process(proc.pid, fifo_priority)
+            rec.scheduling = f"SCHED_FIFO {fifo_priority}" if ok else "normal (refused)"
+        recs.append(rec)
     return recs
 
 
@@ -499,7 +481,7 @@ def register(app: typer.Typer) -> None:
                     LiveSession(opts, out_dir), console, extra_pids=extra, on_started=attach
                 )
         finally:
-            classes = {r.name: recorder_class(r.proc.pid) for r in recorders}
+            classes = {r.name: r.scheduling for r in recorders}
             errors = {r.name: r.finish(timeout_s=30.0) for r in recorders}
         summaries: dict[str, ProfileSummary] = {}
         for name in [r.name for r in recorders]:

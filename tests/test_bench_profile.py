@@ -23,7 +23,6 @@ from bench.profile import (
     markdown,
     parse_raw,
     py_spy_argv,
-    recorder_class,
     start_recorders,
     summarise,
     write_outputs,
@@ -146,7 +145,9 @@ def test_recorders_profile_a_real_process(tmp_path: Path) -> None:
         assert [r.name for r in recs] == ["remote", "operator"]  # one raw recorder each
         # above real-time daemons (root): the recorders run real-time themselves
         expected = "SCHED_FIFO 20" if fifo else "normal"
-        assert [recorder_class(r.proc.pid) for r in recs] == [expected, expected]
+        assert [r.scheduling for r in recs] == [expected, expected]
+        policy = os.SCHED_FIFO if fifo else os.SCHED_OTHER
+        assert [os.sched_getscheduler(r.proc.pid) for r in recs] == [policy, policy]
         errors = [r.finish(timeout_s=30.0) for r in recs]
     finally:
         proc.kill()
