@@ -46,6 +46,7 @@ import numpy as np
 import typer
 
 from bench.results import make_result, percentiles, print_metrics, write_json
+from bench.transport import operator_sample
 from shared.errors import ConfigError, WireError
 from shared.wire.kinematic import (
     ObjectState,
@@ -171,18 +172,8 @@ def _states(n: int, velocities: bool) -> tuple[ObjectState, ...]:
 
 
 def _operator_sample(n_objects: int) -> OperatorSample:
-    return OperatorSample(
-        session_tag=0x1234,
-        seq=42,
-        send_ns=1_700_000_000_123_456_789,
-        ee_position_m=(0.45, 0.02, 0.12),
-        ee_orientation_xyzw=(0.0, 0.70710678, 0.0, 0.70710678),
-        ee_velocity_m_s=(0.05, -0.01, 0.0),
-        predicted_force_n=(0.0, 0.0, -1.25),
-        buttons=1,
-        engaged=True,
-        objects=_states(n_objects, velocities=False),
-    )
+    """The transport bench's plausible operator sample (:func:`bench.transport.operator_sample`)."""
+    return operator_sample(42, 1_700_000_000_123_456_789, n_objects)
 
 
 def _remote_sample(n_objects: int, full: bool) -> RemoteSample:
